@@ -1,0 +1,141 @@
+"""``rgm-jax`` command line: thin wrappers that parse, validate, call the library, write files."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"expected X,Y (two numbers), got {text!r}") from e
+    return x, y
+
+
+def _load_heuristic(path: str) -> np.ndarray:
+    from rgm_jax import mapio
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{path}: no such heuristic file")
+    if p.suffix.lower() == ".npy":
+        h = np.load(p, allow_pickle=False)
+    else:
+        from PIL import Image
+
+        with Image.open(p) as im:
+            h = np.asarray(im.convert("L"), np.float32) / 255.0
+    if h.ndim != 2:
+        raise mapio.MapFormatError(f"{path}: a heuristic must be 2-D [H, W], got {h.shape}")
+    return h.astype(np.float32)
+
+
+def cmd_plan(a: argparse.Namespace) -> int:
+    import jax
+
+    from rgm_jax import geometry, mapio, viz
+    from rgm_jax.io_utils import json_float, write_json_atomic
+    from rgm_jax.planner import PlannerConfig, plan
+
+    occ = mapio.load_map(a.map)
+    heur = _load_heuristic(a.heuristic) if a.heuristic else None
+    alg = a.algorithm or ("hrrt_star" if heur is not None else "rrt_star")
+    iters = -(-a.iterations // a.record_every) * a.record_every
+    cfg = PlannerConfig(algorithm=alg, iterations=iters, step=a.step, record_every=a.record_every,
+                        max_nodes=a.max_nodes or iters + 1, heuristic_prob=a.heuristic_prob,
+                        goal_radius=a.goal_radius)
+    opt = None
+    if a.optimal:
+        opt = geometry.optimal_cost(occ, np.array(a.start), np.array(a.goal))[0]
+    res = jax.device_get(plan(occ, a.start, a.goal, heur, config=cfg, seed=a.seed,
+                              opt_cost=opt))
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    L = int(res.path_len)
+    path = np.asarray(res.path[:L], np.float64)
+    summary = {
+        "success": bool(res.success),
+        "cost": json_float(res.cost),
+        "path": path.round(6).tolist(),
+        "first_solution_iter": int(res.first_iter) if res.first_iter >= 0 else None,
+        "first_solution_cost": json_float(res.first_cost),
+        "iterations": cfg.iterations,
+        "nodes": int(res.nodes),
+        "collision_checks": int(res.n_checks),
+        "optimal_cost": json_float(opt) if opt is not None else None,
+        "map": str(a.map),
+        "start": list(a.start),
+        "goal": list(a.goal),
+        "seed": a.seed,
+        "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
+    }
+    write_json_atomic(out / "result.json", summary)
+    title = f"{alg}: " + (f"cost {float(res.cost):.2f}" if res.success else "no path")
+    viz.save_plan_figure(out / "plan.png", occ, a.start, a.goal, tree=res.tree,
+                         path_Px2=path if L else None, heuristic_HxW=heur, title=title)
+    state = f"cost {float(res.cost):.3f}" if res.success else "no path found"
+    first = f", first path at iteration {int(res.first_iter)}" if res.success else ""
+    print(f"{alg} on {a.map}: {state}{first}, {int(res.nodes)} nodes; wrote {out}/result.json "
+          "and plan.png")
+    return 0
+
+
+def cmd_bench_planner(a: argparse.Namespace) -> int:
+    from rgm_jax.bench import run_planner_bench
+
+    res = run_planner_bench(a.out, quick=a.quick, seed=a.seed)
+    sp = res.get("speedup_vs_ompl", {})
+    print(f"planner benchmark written to {a.out}/bench.json; speedup_vs_ompl: {sp}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from rgm_jax.planner.config import ALGORITHMS
+
+    p = argparse.ArgumentParser(prog="rgm-jax", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    pl = sub.add_parser("plan", help="plan on one map (PNG, .npy, .npz or MovingAI .map)")
+    pl.add_argument("--map", required=True)
+    pl.add_argument("--start", required=True, type=_point, help="X,Y in cells")
+    pl.add_argument("--goal", required=True, type=_point, help="X,Y in cells")
+    pl.add_argument("--heuristic", help=".npy or image, any resolution; implies hrrt_star")
+    pl.add_argument("--out", required=True)
+    pl.add_argument("--algorithm", choices=ALGORITHMS)
+    pl.add_argument("--iterations", type=int, default=5000)
+    pl.add_argument("--step", type=float, default=5.0)
+    pl.add_argument("--goal-radius", type=float, default=1.5)
+    pl.add_argument("--heuristic-prob", type=float, default=0.6)
+    pl.add_argument("--max-nodes", type=int, help="default: iterations + 1 (never full)")
+    pl.add_argument("--record-every", type=int, default=100)
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--optimal", action="store_true",
+                    help="also compute the exact optimal cost (visibility graph)")
+    pl.set_defaults(fn=cmd_plan)
+
+    be = sub.add_parser("bench", help="benchmarks")
+    bsub = be.add_subparsers(dest="what", required=True)
+    bp = bsub.add_parser("planner", help="batched planner vs OMPL and a NumPy RRT*")
+    bp.add_argument("--out", default="experiments/results")
+    bp.add_argument("--quick", action="store_true")
+    bp.add_argument("--seed", type=int, default=0)
+    bp.set_defaults(fn=cmd_bench_planner)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"rgm-jax {args.cmd}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""Reading and writing occupancy grids; every loader ends in the project's convention.
+
+``occ[H, W]`` bool, True = obstacle. Formats:
+- PNG (and other Pillow images): dark (< 128 in grey) = obstacle. Only black-and-white
+  images are accepted: a grey level strictly between 32 and 223 is an error, not a guess.
+- ``.npy``: bool (True = obstacle) or integers/floats that are all 0 or 1 (1 = obstacle).
+- ``.npz``: the first array, or ``key``; same rule as ``.npy``.
+- MovingAI ``.map``: ``type octile`` / ``height`` / ``width`` / ``map`` then rows of
+  ``.`` ``G`` ``S`` (free) and ``@`` ``O`` ``T`` ``W`` (blocked).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+_MOVINGAI_FREE = set(".GS")
+_MOVINGAI_BLOCKED = set("@OTW")
+
+
+class MapFormatError(ValueError):
+    """A map file that cannot be read as an occupancy grid; the message names the file."""
+
+
+def _check(occ: np.ndarray, path: str | os.PathLike) -> np.ndarray:
+    if occ.ndim != 2 or 0 in occ.shape:
+        raise MapFormatError(f"{path}: expected a 2-D grid, got shape {occ.shape}")
+    if occ.all():
+        raise MapFormatError(f"{path}: every cell is an obstacle")
+    return occ
+
+
+def _from_array(a: np.ndarray, path) -> np.ndarray:
+    if a.dtype == np.bool_:
+        return _check(a, path)
+    if not np.issubdtype(a.dtype, np.number):
+        raise MapFormatError(f"{path}: array dtype {a.dtype} is not bool or numeric")
+    vals = np.unique(a)
+    if not np.isin(vals, (0, 1)).all():
+        raise MapFormatError(f"{path}: values must be 0/1 (1 = obstacle) or bool, found "
+                             f"{vals[:6].tolist()}{'...' if len(vals) > 6 else ''}")
+    return _check(a == 1, path)
+
+
+def load_png(path) -> np.ndarray:
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            grey = np.asarray(im.convert("L"), np.uint8)
+    except (OSError, ValueError) as e:
+        raise MapFormatError(f"{path}: not a readable image ({e})") from e
+    mid = (grey > 32) & (grey < 223)
+    if mid.any():
+        raise MapFormatError(f"{path}: not a black-and-white map: {int(mid.sum())} pixels are "
+                             "grey (32 < value < 223)")
+    return _check(grey < 128, path)
+
+
+def save_png(path, occ: np.ndarray) -> None:
+    from PIL import Image
+
+    Image.fromarray(np.where(occ, 0, 255).astype(np.uint8)).save(path)
+
+
+def load_movingai(path) -> np.ndarray:
+    try:
+        lines = Path(path).read_text().splitlines()
+    except UnicodeDecodeError as e:
+        raise MapFormatError(f"{path}: not a text MovingAI map ({e})") from e
+    head = {}
+    i = 0
+    while i < len(lines) and lines[i].strip().lower() != "map":
+        parts = lines[i].split()
+        if len(parts) == 2:
+            head[parts[0].lower()] = parts[1]
+        i += 1
+    try:
+        H, W = int(head["height"]), int(head["width"])
+    except (KeyError, ValueError) as e:
+        raise MapFormatError(f"{path}: MovingAI header needs 'height N' and 'width N' before "
+                             "'map'") from e
+    rows = [r.rstrip("\r\n") for r in lines[i + 1: i + 1 + H]]
+    if len(rows) != H or any(len(r) < W for r in rows):
+        raise MapFormatError(f"{path}: expected {H} rows of {W} characters after 'map'")
+    occ = np.zeros((H, W), bool)
+    for r, row in enumerate(rows):
+        for c, ch in enumerate(row[:W]):
+            if ch in _MOVINGAI_BLOCKED:
+                occ[r, c] = True
+            elif ch not in _MOVINGAI_FREE:
+                raise MapFormatError(f"{path}: unknown MovingAI terrain {ch!r} at row {r}, "
+                                     f"column {c}")
+    return _check(occ, path)
+
+
+def save_movingai(path, occ: np.ndarray) -> None:
+    H, W = occ.shape
+    body = "\n".join("".join("@" if v else "." for v in row) for row in occ)
+    Path(path).write_text(f"type octile\nheight {H}\nwidth {W}\nmap\n{body}\n")
+
+
+def load_map(path, key: str | None = None) -> np.ndarray:
+    """Any supported map file -> ``occ[H, W]`` bool (True = obstacle)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{path}: no such map file")
+    suffix = p.suffix.lower()
+    if suffix == ".npy":
+        try:
+            return _from_array(np.load(p, allow_pickle=False), path)
+        except ValueError as e:
+            if isinstance(e, MapFormatError):
+                raise
+            raise MapFormatError(f"{path}: not a readable .npy array ({e})") from e
+    if suffix == ".npz":
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                names = list(z.keys())
+                if not names:
+                    raise MapFormatError(f"{path}: the archive holds no array")
+                if key is not None and key not in names:
+                    raise MapFormatError(f"{path}: no array {key!r} (has {names})")
+                return _from_array(z[key or names[0]], path)
+        except (OSError, ValueError) as e:
+            if isinstance(e, MapFormatError):
+                raise
+            raise MapFormatError(f"{path}: not a readable .npz archive ({e})") from e
+    if suffix == ".map":
+        return load_movingai(p)
+    return load_png(p)
+
+
+def save_map(path, occ: np.ndarray) -> None:
+    """Write ``occ`` as .npy (bool), .map (MovingAI) or an image, by the suffix."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".npy":
+        np.save(path, np.asarray(occ, bool))
+    elif suffix == ".map":
+        save_movingai(path, occ)
+    else:
+        save_png(path, occ)

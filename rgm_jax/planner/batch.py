@@ -1,0 +1,146 @@
+"""The planner's front door: checks its inputs on the host, then one compiled, vmapped call."""
+
+from __future__ import annotations
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rgm_jax.planner.config import PlannerConfig
+from rgm_jax.planner.rrt import PlanResult, plan_one
+
+
+def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerConfig):
+    B, H, W = occ_BxHxW.shape
+    if heur_BxHxW is not None:
+        heur_BxHxW = jnp.maximum(
+            jax.image.resize(heur_BxHxW.astype(jnp.float32), (B, H, W), "linear"), 0.0
+        )
+
+    def one(occ, s, g, h, k, o):
+        return plan_one(occ, s, g, h, k, o, cfg)
+
+    over_problems = jax.vmap(one, in_axes=(0, 0, 0, 0 if heur_BxHxW is not None else None, 0, 0))
+    if keys.ndim == 2:  # [S, B]: seeds outside, the problems shared by every seed
+        return jax.vmap(over_problems, in_axes=(None, None, None, None, 0, None))(
+            occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B
+        )
+    return over_problems(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B)
+
+
+plan_batch_jit = jax.jit(_core, static_argnames=("cfg",))
+
+
+def _points(name: str, p, B: int, occ: np.ndarray) -> np.ndarray:
+    p = np.asarray(p)
+    if p.shape != (B, 2):
+        raise ValueError(f"{name} must have shape ({B}, 2) as (x, y) per problem, got {p.shape}")
+    if not np.issubdtype(p.dtype, np.number) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must hold finite numbers")
+    _, H, W = occ.shape
+    off = (p[:, 0] < 0) | (p[:, 0] >= W) | (p[:, 1] < 0) | (p[:, 1] >= H)
+    if off.any():
+        b = int(np.argmax(off))
+        raise ValueError(f"{name}[{b}] = {p[b].tolist()} lies outside the {W} x {H} map")
+    c = p[:, 0].astype(np.int64)
+    r = p[:, 1].astype(np.int64)
+    blocked = occ[np.arange(B), r, c]
+    if blocked.any():
+        b = int(np.argmax(blocked))
+        raise ValueError(f"{name}[{b}] = {p[b].tolist()} lies in an obstacle cell (row {r[b]}, "
+                         f"column {c[b]})")
+    return p.astype(np.float32)
+
+
+def _keys(keys, seed: int, B: int):
+    if keys is None:
+        return jax.random.split(jax.random.key(seed), B)
+    keys = jnp.asarray(keys)
+    if not jnp.issubdtype(keys.dtype, jax.dtypes.prng_key):
+        raise ValueError("keys must be typed PRNG keys from jax.random.key / jax.random.split, "
+                         f"got dtype {keys.dtype}")
+    if keys.ndim == 0:
+        return jax.random.split(keys, B)
+    if keys.shape[-1] != B or keys.ndim > 2:
+        raise ValueError(f"keys must have shape (), ({B},) or (S, {B}), got {keys.shape}")
+    return keys
+
+
+def plan_batch(
+    occ_BxHxW,
+    start_Bx2,
+    goal_Bx2,
+    heuristic_BxHxW=None,
+    keys=None,
+    config: PlannerConfig = PlannerConfig(),
+    *,
+    opt_cost_B=None,
+    seed: int = 0,
+) -> PlanResult:
+    """Plan B problems at once (and S seeds of each when ``keys`` is ``[S, B]``).
+
+    occ_BxHxW: bool, True = obstacle. start_Bx2, goal_Bx2: (x, y) in cells, in free cells.
+    heuristic_BxHxW: float >= 0 at any resolution (resized to H x W), needed by the ``hrrt_*``
+    algorithms; an all-zero heuristic falls back to uniform sampling with a warning.
+    keys: a key, ``[B]`` keys, or ``[S, B]`` keys (None: from ``seed``).
+    opt_cost_B: exact optimal costs, when known, for ``hit_iter``.
+    Returns a ``PlanResult`` whose leaves lead with ``[B]`` or ``[S, B]``.
+    """
+    occ = np.asarray(occ_BxHxW)
+    if occ.ndim != 3:
+        raise ValueError(f"occ_BxHxW must be 3-D [B, H, W], got shape {occ.shape}")
+    if occ.dtype != np.bool_:
+        raise ValueError(f"occ_BxHxW must be bool (True = obstacle), got dtype {occ.dtype}")
+    B, H, W = occ.shape
+    if B == 0 or H == 0 or W == 0:
+        raise ValueError(f"occ_BxHxW must be non-empty, got shape {occ.shape}")
+    start = _points("start_Bx2", start_Bx2, B, occ)
+    goal = _points("goal_Bx2", goal_Bx2, B, occ)
+    heur = None
+    if config.uses_heuristic:
+        if heuristic_BxHxW is None:
+            raise ValueError(f"algorithm {config.algorithm!r} samples from a heuristic: pass "
+                             "heuristic_BxHxW")
+        heur = np.asarray(heuristic_BxHxW)
+        if heur.ndim != 3 or heur.shape[0] != B or 0 in heur.shape:
+            raise ValueError(f"heuristic_BxHxW must have shape ({B}, h, w), got {heur.shape}")
+        if not np.issubdtype(heur.dtype, np.number) and heur.dtype != np.bool_:
+            raise ValueError(f"heuristic_BxHxW must be numeric, got dtype {heur.dtype}")
+        heur = heur.astype(np.float32)
+        if not np.all(np.isfinite(heur)) or (heur < 0).any():
+            raise ValueError("heuristic_BxHxW must be finite and >= 0")
+        empty = heur.reshape(B, -1).max(axis=1) <= 0
+        if empty.any():
+            warnings.warn(f"heuristic_BxHxW is all zero for problems {np.flatnonzero(empty)[:8]}"
+                          f"{'...' if empty.sum() > 8 else ''}: they sample uniformly",
+                          stacklevel=2)
+    elif heuristic_BxHxW is not None:
+        warnings.warn(f"algorithm {config.algorithm!r} ignores heuristic_BxHxW", stacklevel=2)
+    if opt_cost_B is None:
+        opt = np.full((B,), np.inf, np.float32)
+    else:
+        opt = np.asarray(opt_cost_B, np.float32)
+        if opt.shape != (B,):
+            raise ValueError(f"opt_cost_B must have shape ({B},), got {opt.shape}")
+    return plan_batch_jit(
+        jnp.asarray(occ), jnp.asarray(start), jnp.asarray(goal),
+        None if heur is None else jnp.asarray(heur), _keys(keys, seed, B), jnp.asarray(opt),
+        cfg=config,
+    )
+
+
+def plan(occ_HxW, start_2, goal_2, heuristic_HxW=None, key=None,
+         config: PlannerConfig = PlannerConfig(), *, opt_cost=None, seed: int = 0) -> PlanResult:
+    """One problem: ``plan_batch`` with B = 1, batch axis removed."""
+    occ = np.asarray(occ_HxW)
+    if occ.ndim != 2:
+        raise ValueError(f"occ_HxW must be 2-D [H, W], got shape {occ.shape}")
+    res = plan_batch(
+        occ[None], np.asarray(start_2, np.float64)[None], np.asarray(goal_2, np.float64)[None],
+        None if heuristic_HxW is None else np.asarray(heuristic_HxW)[None],
+        None if key is None else jnp.asarray(key)[None], config,
+        opt_cost_B=None if opt_cost is None else np.asarray([opt_cost]), seed=seed,
+    )
+    return jax.tree.map(lambda x: x[0], res)

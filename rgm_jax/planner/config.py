@@ -1,0 +1,91 @@
+"""Planner configuration: one frozen dataclass, hashable, so jit can take it as a static argument."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+Algorithm = Literal["rrt", "rrt_star", "hrrt_star", "informed_rrt_star", "hrrt_star_informed"]
+ALGORITHMS: tuple[str, ...] = (
+    "rrt",
+    "rrt_star",
+    "hrrt_star",
+    "informed_rrt_star",
+    "hrrt_star_informed",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Static settings of one compiled planner.
+
+    Lengths are in cells. ``iterations`` must be a multiple of ``record_every``: the best cost is
+    recorded after every ``record_every`` iterations (``cost_curve``).
+    """
+
+    algorithm: Algorithm = "rrt_star"
+    iterations: int = 4000
+    max_nodes: int = 2048
+    step: float = 3.0  # OMPL's "range": longest extension
+    goal_radius: float = 1.5  # nodes this close to the goal try to connect to it
+    goal_bias: float = 0.05  # probability of sampling the goal itself (OMPL's default)
+    heuristic_prob: float = 0.6  # probability of sampling from the heuristic (1 - the paper's P_h)
+    neighbors: Literal["radius", "knn"] = "radius"
+    k_near: int = 32  # static cap on the near set: the k_near nearest within the radius
+    rewire_factor: float = 1.1  # OMPL's rewireFactor
+    informed_tries: int = 8  # rejection tries for ellipse samples that fall off the map
+    record_every: int = 100
+    stop_at_first: bool = False  # stop (done = True) at the first solution, as RRT ground truth
+    target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)  # iterations to cost <= r * optimum
+
+    def __post_init__(self):
+        def bad(field, why):
+            raise ValueError(f"PlannerConfig.{field}={getattr(self, field)!r}: {why}")
+
+        if self.algorithm not in ALGORITHMS:
+            bad("algorithm", f"must be one of {ALGORITHMS}")
+        if self.neighbors not in ("radius", "knn"):
+            bad("neighbors", "must be 'radius' or 'knn'")
+        for f in ("iterations", "max_nodes", "record_every", "k_near", "informed_tries"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                bad(f, "must be a positive int")
+        if self.max_nodes < 2:
+            bad("max_nodes", "must be >= 2 (the root and one more)")
+        if self.iterations % self.record_every:
+            bad("iterations", f"must be a multiple of record_every={self.record_every}")
+        for f in ("step", "goal_radius", "rewire_factor"):
+            v = getattr(self, f)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                bad(f, "must be a positive finite number")
+        for f in ("goal_bias", "heuristic_prob"):
+            v = getattr(self, f)
+            if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
+                bad(f, "must be a probability in [0, 1]")
+        if any(not (r >= 1.0) for r in self.target_ratios):
+            bad("target_ratios", "every ratio must be >= 1")
+
+    @property
+    def rewires(self) -> bool:
+        return self.algorithm != "rrt"
+
+    @property
+    def uses_heuristic(self) -> bool:
+        return self.algorithm in ("hrrt_star", "hrrt_star_informed")
+
+    @property
+    def informed(self) -> bool:
+        return self.algorithm in ("informed_rrt_star", "hrrt_star_informed")
+
+    @property
+    def max_segment(self) -> float:
+        """Longest segment the planner ever checks: extensions, rewires and goal connections."""
+        return max(self.step, self.goal_radius)
+
+    def replace(self, **kw) -> PlannerConfig:
+        return dataclasses.replace(self, **kw)
+
+
+# Ground truth for the dataset (the paper: union of the paths of 50 RRT runs).
+RRT_GROUND_TRUTH = PlannerConfig(algorithm="rrt", iterations=4000, stop_at_first=True)

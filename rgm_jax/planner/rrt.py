@@ -1,0 +1,285 @@
+"""One planning problem, start to finish, as a pure function: RRT, RRT*, HRRT*, Informed RRT*.
+
+``plan_one`` runs a static number of iterations in a ``lax.scan`` and never stops early, so
+``vmap`` over problems and seeds is free; a problem that is ``done`` (``stop_at_first``) or whose
+buffer is full simply stops changing. ``plan_batch`` in ``batch.py`` is the checked entry point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rgm_jax.geometry import point_free, segment_free, segments_free
+from rgm_jax.planner import sampling
+from rgm_jax.planner.config import PlannerConfig
+from rgm_jax.planner.tree import Tree, empty_tree, extract_path, path_costs
+
+INF = jnp.float32(jnp.inf)
+REWIRE_EPS = 1e-6  # a rewire must gain more than this, so float ties can never close a cycle
+
+
+@struct.dataclass
+class PlanResult:
+    """What one run returns (leading batch axes added by ``plan_batch``)."""
+
+    success: jax.Array  # [] bool, a path start -> goal was found
+    cost: jax.Array  # [] f32, best path length (inf without a path)
+    path: jax.Array  # [N + 1, 2] f32, the best path, padded with the goal
+    path_len: jax.Array  # [] i32, points in ``path`` (0 without a path)
+    first_iter: jax.Array  # [] i32, iterations done when the first path appeared (-1: never)
+    first_cost: jax.Array  # [] f32, cost of the first path (inf: never)
+    cost_curve: jax.Array  # [iterations // record_every] f32, best cost after each record
+    hit_iter: jax.Array  # [len(target_ratios)] i32, first iteration with cost <= r * optimum
+    done_iter: jax.Array  # [] i32, iteration at which the run stopped (iterations if it ran out)
+    nodes: jax.Array  # [] i32, tree nodes used
+    n_checks: jax.Array  # [] i32, segment collision checks made
+    n_truncated: jax.Array  # [] i32, iterations whose near ball held more than k_near nodes
+    tree: Tree
+
+
+@struct.dataclass
+class _State:
+    tree: Tree
+    best_cost: jax.Array
+    best_node: jax.Array
+    first_iter: jax.Array
+    first_cost: jax.Array
+    hit_iter: jax.Array
+    done_iter: jax.Array
+    n_checks: jax.Array
+    n_truncated: jax.Array
+
+
+def rewire_radius(n: jax.Array, H: int, W: int, cfg: PlannerConfig) -> jax.Array:
+    """OMPL's RRT* radius ``min(range, r_rrt (log c / c)^(1/2))``, c = nodes + 1, in 2-D.
+
+    ``r_rrt = rewire_factor * (2 (1 + 1/d) mu / zeta_d)^(1/d)`` (Karaman and Frazzoli 2011), with
+    mu the measure of the whole space (OMPL's ``getSpaceMeasure``) and zeta_2 = pi.
+    """
+    r_rrt = cfg.rewire_factor * math.sqrt(2 * (1 + 1 / 2) * (H * W) / math.pi)
+    c = (n + 1).astype(jnp.float32)
+    return jnp.minimum(cfg.step, r_rrt * jnp.sqrt(jnp.log(c) / c))
+
+
+def knn_count(n: jax.Array, cfg: PlannerConfig) -> jax.Array:
+    """OMPL's k-nearest RRT* count ``ceil(k_rrt log c)``, k_rrt = rewire_factor 2^(d+1) e (1 + 1/d)."""
+    k_rrt = cfg.rewire_factor * (2**3) * math.e * (1 + 1 / 2)
+    c = (n + 1).astype(jnp.float32)
+    return jnp.ceil(k_rrt * jnp.log(c)).astype(jnp.int32)
+
+
+def _sample(key, t_state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
+    k_mode, k_h, k_u, k_goal = jax.random.split(key, 4)
+    del k_goal
+    u_goal, u_heur = jax.random.uniform(k_mode, (2,))
+    if cfg.informed:
+        x_base = sampling.informed(k_u, start, goal, t_state.best_cost, H, W, cfg.informed_tries)
+    else:
+        x_base = sampling.uniform(k_u, H, W)
+    x = x_base
+    if cfg.uses_heuristic:
+        x_h = sampling.from_cdf(k_h, cdf, H, W)
+        # The paper: heuristic when P(i) > P_h, i.e. with probability heuristic_prob = 1 - P_h.
+        use_h = (u_heur < cfg.heuristic_prob) & (cdf[-1] > 0)
+        if cfg.informed:
+            # Once a path exists, a heuristic sample outside the informed set cannot improve it.
+            has = jnp.isfinite(t_state.best_cost)
+            use_h &= ~has | sampling.in_ellipse(x_h, start, goal, t_state.best_cost)
+        x = jnp.where(use_h, x_h, x)
+    return jnp.where(u_goal < cfg.goal_bias, goal, x)
+
+
+def _argmin(v_N: jax.Array) -> jax.Array:
+    """First index of the minimum. Two plain reductions: XLA:CPU's variadic argmin is ~3x slower."""
+    m = jnp.min(v_N)
+    return jnp.min(jnp.where(v_N == m, jnp.arange(v_N.shape[0]), v_N.shape[0] - 1))
+
+
+def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
+    """Up to K node indices with ``d2 <= r2``, lowest index first, without a sort.
+
+    Returns the indices ``[K]`` (N where empty) and how many qualified in all (may exceed K:
+    then the set is truncated, and ``n_truncated`` in the result counts it).
+    """
+    N = d2_N.shape[0]
+    csum = jnp.cumsum((d2_N <= r2).astype(jnp.int32))
+    idx_K = jnp.searchsorted(csum, jnp.arange(1, K + 1, dtype=jnp.int32), side="left",
+                             method="scan_unrolled")
+    return jnp.where(jnp.arange(K) < csum[-1], idx_K, N), csum[-1]
+
+
+def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, key, cfg: PlannerConfig):
+    H, W = occ.shape
+    N, K = cfg.max_nodes, min(cfg.k_near, cfg.max_nodes)
+    L = cfg.max_segment
+    tree = state.tree
+    active = (state.done_iter < 0) & (tree.n < N)
+    used = jnp.arange(N) < tree.n
+
+    x_rand = _sample(jax.random.fold_in(key, t), state, start, goal, cdf, H, W, cfg)
+    d2 = jnp.where(used, (tree.x - x_rand[0]) ** 2 + (tree.y - x_rand[1]) ** 2, INF)
+    i_near = _argmin(d2)
+    x_near = jnp.stack([tree.x[i_near], tree.y[i_near]])
+    dist = jnp.sqrt(d2[i_near])
+    x_new = x_near + (x_rand - x_near) * jnp.minimum(1.0, cfg.step / jnp.maximum(dist, 1e-12))
+    tried = active & (dist > 1e-6) & point_free(occ, x_new)
+    ok = tried & segment_free(occ, x_near, x_new, L)
+    n_checks = state.n_checks + tried.astype(jnp.int32)
+    n_truncated = state.n_truncated
+
+    e_near = jnp.linalg.norm(x_new - x_near)
+    parent_new, edge_new = i_near, e_near
+    parent, edge = tree.parent, tree.edge
+    if cfg.rewires:
+        d2n = jnp.where(used, (tree.x - x_new[0]) ** 2 + (tree.y - x_new[1]) ** 2, INF)
+        d2n = d2n.at[i_near].set(INF)  # the nearest is the fallback parent, checked already
+        if cfg.neighbors == "radius":
+            r2 = rewire_radius(tree.n, H, W, cfg) ** 2
+        else:
+            # The k(n)-th smallest distance would need a sort; the k-nearest variant takes the
+            # ball of the step instead and keeps the nearest k(n) of the K collected.
+            r2 = jnp.float32(cfg.step**2)
+        nb_K, count = _near_set(d2n, r2, K)
+        n_truncated += (ok & (count > K)).astype(jnp.int32)
+        valid = nb_K < N
+        nb = jnp.minimum(nb_K, N - 1)
+        nx_K, ny_K = tree.x[nb], tree.y[nb]
+        nd_K = jnp.sqrt((nx_K - x_new[0]) ** 2 + (ny_K - x_new[1]) ** 2)
+        in_set = valid & ok
+        if cfg.neighbors == "knn":
+            rank = jnp.sum(nd_K[None, :] < nd_K[:, None], axis=1)
+            in_set &= rank < knn_count(tree.n, cfg)
+        p_K = jnp.stack([nx_K, ny_K], axis=-1)
+        free_K = in_set & segments_free(occ, p_K, jnp.broadcast_to(x_new, (K, 2)), L)
+        n_checks += jnp.sum(in_set).astype(jnp.int32)
+        cost_K = tree.cost[nb]
+        # Choose parent: the cheapest collision-free near node, else the nearest.
+        via_K = jnp.where(free_K, cost_K + nd_K, INF)
+        j = _argmin(via_K)
+        better = via_K[j] < tree.cost[i_near] + e_near
+        parent_new = jnp.where(better, nb[j], i_near)
+        edge_new = jnp.where(better, nd_K[j], e_near)
+        c_new = tree.cost[parent_new] + edge_new
+        # Rewire: near nodes that are cheaper through x_new hang from it.
+        rewire_K = free_K & (c_new + nd_K < cost_K - REWIRE_EPS)
+        nb_drop = jnp.where(rewire_K, nb, N)  # out of bounds: dropped by the scatter
+        parent = parent.at[nb_drop].set(tree.n, mode="drop")
+        edge = edge.at[nb_drop].set(nd_K, mode="drop")
+        rewired = jnp.any(rewire_K)
+    slot = jnp.where(ok, tree.n, N)
+    parent = parent.at[slot].set(parent_new, mode="drop")
+    edge = edge.at[slot].set(edge_new, mode="drop")
+    px = tree.x.at[slot].set(x_new[0], mode="drop")
+    py = tree.y.at[slot].set(x_new[1], mode="drop")
+    cost = tree.cost.at[slot].set(tree.cost[parent_new] + edge_new, mode="drop")
+    if cfg.rewires:
+        # A rewire lowers the cost of the whole subtree below it: recompute exactly.
+        cost = jnp.where(rewired, path_costs(parent, edge, rewired), cost)
+
+    g_dist = jnp.linalg.norm(goal - x_new)
+    near_goal = ok & (g_dist <= cfg.goal_radius)
+    goal_free = near_goal & segment_free(occ, x_new, goal, L)
+    n_checks += near_goal.astype(jnp.int32)
+    goal_dist = tree.goal_dist.at[slot].set(jnp.where(goal_free, g_dist, INF), mode="drop")
+    n = tree.n + ok.astype(jnp.int32)
+    tree = Tree(x=px, y=py, parent=parent, edge=edge, cost=cost, goal_dist=goal_dist, n=n)
+
+    if cfg.rewires:
+        via_goal = cost + goal_dist
+        best_node = _argmin(via_goal)
+        best_cost = via_goal[best_node]
+    else:  # costs never change without rewiring: only the new node can improve the best
+        c_goal = jnp.where(goal_free, cost[jnp.minimum(slot, N - 1)] + g_dist, INF)
+        better = c_goal < state.best_cost
+        best_cost = jnp.where(better, c_goal, state.best_cost)
+        best_node = jnp.where(better, slot, state.best_node)
+    found = jnp.isfinite(best_cost)
+    it = t + 1  # iterations done
+    first_now = found & (state.first_iter < 0)
+    first_iter = jnp.where(first_now, it, state.first_iter)
+    first_cost = jnp.where(first_now, best_cost, state.first_cost)
+    ratios = jnp.asarray(cfg.target_ratios, jnp.float32)
+    hit_now = (best_cost <= ratios * opt_cost) & (state.hit_iter < 0)
+    hit_iter = jnp.where(hit_now, it, state.hit_iter)
+    stop = (state.done_iter < 0) & (found & cfg.stop_at_first)
+    done_iter = jnp.where(stop, it, state.done_iter)
+    return _State(
+        tree=tree,
+        best_cost=best_cost,
+        best_node=best_node,
+        first_iter=first_iter,
+        first_cost=first_cost,
+        hit_iter=hit_iter,
+        done_iter=done_iter,
+        n_checks=n_checks,
+        n_truncated=n_truncated,
+    )
+
+
+def plan_one(
+    occ_HxW: jax.Array,
+    start_2: jax.Array,
+    goal_2: jax.Array,
+    heuristic_HxW: jax.Array | None,
+    key: jax.Array,
+    opt_cost: jax.Array,
+    cfg: PlannerConfig,
+) -> PlanResult:
+    """Plan on one grid. ``heuristic_HxW`` must already be at the grid's resolution (or None).
+
+    ``opt_cost`` (inf when unknown) sets the targets of ``hit_iter``. Pure: jit and vmap freely.
+    """
+    H, W = occ_HxW.shape
+    start = start_2.astype(jnp.float32)
+    goal = goal_2.astype(jnp.float32)
+    if cfg.uses_heuristic:
+        if heuristic_HxW is None:
+            raise ValueError(f"algorithm {cfg.algorithm!r} needs a heuristic")
+        cdf = sampling.heuristic_cdf(heuristic_HxW)
+    else:
+        cdf = jnp.zeros((1,), jnp.float32)
+    opt_cost = jnp.asarray(opt_cost, jnp.float32)
+    R = len(cfg.target_ratios)
+    state = _State(
+        tree=empty_tree(start, cfg.max_nodes),
+        best_cost=INF,
+        best_node=jnp.array(0, jnp.int32),
+        first_iter=jnp.array(-1, jnp.int32),
+        first_cost=INF,
+        hit_iter=jnp.full((R,), -1, jnp.int32),
+        done_iter=jnp.array(-1, jnp.int32),
+        n_checks=jnp.array(0, jnp.int32),
+        n_truncated=jnp.array(0, jnp.int32),
+    )
+
+    def record(state, c):
+        def body(i, s):
+            return _iteration(s, c * cfg.record_every + i, occ_HxW, start, goal, cdf, opt_cost,
+                              key, cfg)
+
+        state = jax.lax.fori_loop(0, cfg.record_every, body, state)
+        return state, state.best_cost
+
+    n_rec = cfg.iterations // cfg.record_every
+    state, curve = jax.lax.scan(record, state, jnp.arange(n_rec))
+    found = jnp.isfinite(state.best_cost)
+    path, path_len = extract_path(state.tree, state.best_node, goal, found)
+    return PlanResult(
+        success=found,
+        cost=state.best_cost,
+        path=path,
+        path_len=path_len,
+        first_iter=state.first_iter,
+        first_cost=state.first_cost,
+        cost_curve=curve,
+        hit_iter=state.hit_iter,
+        done_iter=jnp.where(state.done_iter < 0, cfg.iterations, state.done_iter),
+        nodes=state.tree.n,
+        n_checks=state.n_checks,
+        n_truncated=state.n_truncated,
+        tree=state.tree,
+    )
