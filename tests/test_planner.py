@@ -1,0 +1,294 @@
+"""The batched planner against invariants, exact optima and its own contract.
+
+Compilation dominates: every config below is compiled once per session and shared.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rgm_jax import geometry
+from rgm_jax.planner import PlannerConfig, plan, plan_batch, plan_batch_jit, rrt
+from rgm_jax.planner.tree import empty_tree
+
+S = 32  # seeds per map for the statistical tests
+H = W = 32
+
+
+def _maps():
+    """Four fixed problems whose optimal paths bend in different ways."""
+    open_ = np.zeros((H, W), bool)
+    wall = np.zeros((H, W), bool)
+    wall[0:24, 14:18] = True
+    bugtrap = np.zeros((H, W), bool)
+    bugtrap[8:24, 8:10] = True  # U opening to the right, start inside, goal to the left
+    bugtrap[8:10, 8:22] = True
+    bugtrap[22:24, 8:22] = True
+    narrow = np.zeros((H, W), bool)
+    narrow[15:17, :] = True
+    narrow[15:17, 20] = False  # one-cell gap
+    occ = np.stack([open_, wall, bugtrap, narrow])
+    start = np.array([[2.5, 2.5], [4.5, 4.5], [14.5, 16.5], [4.5, 4.5]])
+    goal = np.array([[29.5, 29.5], [28.5, 4.5], [4.5, 29.5], [4.5, 28.5]])
+    return occ, start, goal
+
+
+OCC, START, GOAL = _maps()
+OPT = np.array([geometry.optimal_cost(o, s, g)[0] for o, s, g in zip(OCC, START, GOAL)])
+BUDGET = 3000  # the stated budget within which RRT* must come within 5 % of the optimum
+CFG = PlannerConfig(algorithm="rrt_star", iterations=BUDGET, max_nodes=3072, step=3.0,
+                    record_every=100)
+
+
+@pytest.fixture(scope="module")
+def rrt_star_runs():
+    keys = jax.random.split(jax.random.key(0), (S, len(OCC)))
+    return jax.device_get(plan_batch(OCC, START, GOAL, None, keys, CFG, opt_cost_B=OPT))
+
+
+def _tree_edges(res, s, b):
+    n = int(res.tree.n[s, b])
+    pos = np.stack([res.tree.x[s, b, :n], res.tree.y[s, b, :n]], -1).astype(np.float64)
+    par = res.tree.parent[s, b, :n]
+    return pos, par, res.tree.cost[s, b, :n], n
+
+
+def test_optima_are_what_the_maps_say():
+    # Independent of the visibility graph: open map is a straight line; the others bend.
+    assert OPT[0] == pytest.approx(np.hypot(27, 27), rel=1e-9)
+    assert all(np.isfinite(OPT))
+    assert all(OPT[1:] > np.linalg.norm(GOAL[1:] - START[1:], axis=1) + 1.0)
+
+
+def test_tree_edges_free_and_costs_exact(rrt_star_runs):
+    res = rrt_star_runs
+    for s in range(4):
+        for b in range(len(OCC)):
+            pos, par, cost, n = _tree_edges(res, s, b)
+            assert n > 10
+            free = geometry.segments_free_np(OCC[b], pos[par[1:]], pos[1:])
+            assert free.all(), f"seed {s} map {b}: {np.sum(~free)} tree edges collide"
+            want = cost[par] + np.linalg.norm(pos - pos[par], axis=1)
+            np.testing.assert_allclose(cost[1:], want[1:], rtol=1e-5, atol=1e-4)
+            assert par[0] == 0 and cost[0] == 0
+
+
+def test_paths_free_and_cost_matches(rrt_star_runs):
+    res = rrt_star_runs
+    for s in range(S):
+        for b in range(len(OCC)):
+            if not res.success[s, b]:
+                continue
+            L = int(res.path_len[s, b])
+            p = res.path[s, b, :L].astype(np.float64)
+            np.testing.assert_allclose(p[0], START[b], atol=1e-5)
+            np.testing.assert_allclose(p[-1], GOAL[b], atol=1e-5)
+            assert geometry.segments_free_np(OCC[b], p[:-1], p[1:]).all()
+            length = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
+            assert length == pytest.approx(float(res.cost[s, b]), rel=1e-4)
+
+
+def test_rrt_star_converges_and_never_beats_the_optimum(rrt_star_runs):
+    res = rrt_star_runs
+    assert (res.success.mean(axis=0) >= 0.9).all(), res.success.mean(axis=0)
+    ratio = np.where(res.success, res.cost, np.inf) / OPT[None, :]
+    assert (ratio >= 1 - 1e-5).all(), f"cost below the exact optimum: {ratio.min()}"
+    med = np.median(ratio, axis=0)
+    assert (med <= 1.05).all(), f"median cost / optimum after {BUDGET} iterations: {med}"
+    # The recorded curve is monotone and ends at the final cost.
+    # Monotone up to float32 rounding: the doubling re-sums a moved subtree in a new order.
+    curve = np.minimum(res.cost_curve, 1e30)  # inf - inf is nan
+    assert (np.diff(curve, axis=-1) <= 1e-5 * curve[..., 1:]).all()
+    np.testing.assert_allclose(curve[..., -1], res.cost, rtol=1e-6)
+    # hit_iter agrees with the curve: once 1.05 * opt is hit, later records are below it.
+    hit, target = res.hit_iter[..., 1], 1.05 * OPT[None]
+    assert (res.cost[hit > 0] <= (target * (1 + 1e-6))[hit > 0]).all()
+    assert (hit[res.cost < target * (1 - 1e-6)] > 0).all()
+
+
+def test_same_key_same_result_different_key_different_tree(rrt_star_runs):
+    keys = jax.random.split(jax.random.key(0), (S, len(OCC)))
+    small = CFG.replace(iterations=300)
+    a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[:2], small))
+    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[:2], small))
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(x, y)
+    # A seed's run does not depend on which other seeds share the batch (up to fusion ulps).
+    c = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[0], small))
+    np.testing.assert_allclose(c.cost_curve, a.cost_curve[0], rtol=1e-5)
+    np.testing.assert_array_equal(c.first_iter, a.first_iter[0])
+    assert not np.array_equal(rrt_star_runs.tree.x[0], rrt_star_runs.tree.x[1])
+
+
+def test_compiles_once_for_new_problems(rrt_star_runs):
+    before = plan_batch_jit._cache_size()
+    occ = np.roll(OCC, 3, axis=2)
+    start, goal = (START + 3) % W, (GOAL + 3) % W
+    keys = jax.random.split(jax.random.key(7), (S, len(OCC)))
+    plan_batch(occ, start, goal, None, keys, CFG)
+    assert plan_batch_jit._cache_size() == before
+
+
+def test_every_iteration_keeps_the_tree_exact():
+    """Step the loop body by hand: after every iteration every cost equals its path sum."""
+    cfg = PlannerConfig(algorithm="rrt_star", iterations=100, max_nodes=256, step=4.0)
+    b = 2  # the bug trap rewires a lot
+    occ, start, goal = jnp.asarray(OCC[b]), jnp.asarray(START[b], jnp.float32), jnp.asarray(
+        GOAL[b], jnp.float32)
+    state = rrt._State(
+        tree=empty_tree(start, cfg.max_nodes), best_cost=rrt.INF,
+        best_node=jnp.array(0), first_iter=jnp.array(-1), first_cost=rrt.INF,
+        hit_iter=jnp.full((3,), -1), done_iter=jnp.array(-1), n_checks=jnp.array(0),
+        n_truncated=jnp.array(0),
+    )
+    step = jax.jit(lambda s, t: rrt._iteration(s, t, occ, start, goal, jnp.zeros(1), jnp.inf,
+                                               jax.random.key(3), cfg))
+    rewires = 0
+    for t in range(400):
+        prev_parent = np.asarray(state.tree.parent)
+        state = step(state, t)
+        tr = jax.device_get(state.tree)
+        n = int(tr.n)
+        rewires += int(np.sum(tr.parent[: n - 1] != prev_parent[: n - 1]))
+        pos = np.stack([tr.x[:n], tr.y[:n]], -1)
+        want = tr.cost[tr.parent[:n]] + np.linalg.norm(pos - pos[tr.parent[:n]], axis=1)
+        np.testing.assert_allclose(tr.cost[1:n], want[1:], rtol=1e-5, atol=1e-4,
+                                   err_msg=f"iteration {t}")
+    assert rewires > 20  # the check above saw subtrees move
+
+
+def test_hrrt_star_with_corridor_finds_first_path_sooner():
+    # The bug trap: uniform sampling rarely finds the way out of the trap's mouth.
+    b = 2
+    corr = geometry.corridor(OCC[b], START[b], GOAL[b], 0.1).astype(np.float32)
+    keys = jax.random.split(jax.random.key(1), (S, 1))
+    base = CFG.replace(iterations=1500)
+    r_u = plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1], None, keys, base)
+    r_h = plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1], corr[None], keys,
+                     base.replace(algorithm="hrrt_star", heuristic_prob=0.6))
+    fu = np.where(r_u.success, r_u.first_iter, 10**6)
+    fh = np.where(r_h.success, r_h.first_iter, 10**6)
+    assert np.median(fh) < np.median(fu), (np.median(fh), np.median(fu))
+    assert np.median(r_h.cost) <= np.median(r_u.cost)
+
+
+@pytest.mark.parametrize("alg", ["rrt", "informed_rrt_star", "hrrt_star_informed"])
+def test_other_algorithms_solve_and_stay_valid(alg):
+    b = 1
+    cfg = PlannerConfig(algorithm=alg, iterations=1500, max_nodes=2048, step=3.0,
+                        stop_at_first=(alg == "rrt"))
+    heur = geometry.corridor(OCC[b], START[b], GOAL[b], 0.2)[None].astype(np.float32)
+    keys = jax.random.split(jax.random.key(2), (8, 1))
+    r = jax.device_get(plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1],
+                                  heur if "hrrt" in alg else None, keys, cfg))
+    assert r.success.all()
+    assert (r.cost >= OPT[b] * (1 - 1e-5)).all()
+    for s in range(8):
+        L = int(r.path_len[s, 0])
+        p = r.path[s, 0, :L].astype(np.float64)
+        assert geometry.segments_free_np(OCC[b], p[:-1], p[1:]).all()
+    if alg == "rrt":
+        # RRT stops at its first path: done when found, and no rewiring ever changed costs.
+        np.testing.assert_array_equal(r.done_iter, r.first_iter)
+        np.testing.assert_allclose(r.cost, r.first_cost)
+    else:
+        assert np.median(r.cost) < 1.10 * OPT[b]
+
+
+def test_unreachable_goal_is_no_error():
+    occ = np.zeros((1, 16, 16), bool)
+    occ[0, :, 8] = True
+    r = plan_batch(occ, [[2.5, 2.5]], [[12.5, 2.5]], config=PlannerConfig(iterations=200))
+    assert not bool(r.success[0]) and not np.isfinite(r.cost[0]) and int(r.path_len[0]) == 0
+
+
+def _small():
+    return np.zeros((1, 16, 16), bool), np.array([[1.5, 1.5]]), np.array([[14.5, 14.5]])
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(occ=np.zeros((16, 16), bool)), "3-D"),
+        (dict(occ=np.zeros((1, 16, 16), np.int32)), "bool"),
+        (dict(start=np.array([[1.5, 1.5, 0.0]])), r"start_Bx2 must have shape \(1, 2\)"),
+        (dict(start=np.array([[16.5, 1.5]])), "outside"),
+        (dict(goal=np.array([[np.nan, 1.0]])), "finite"),
+        (dict(occ_block=(1, 1)), r"start_Bx2\[0\].*obstacle"),
+    ],
+)
+def test_bad_input_is_named(change, match):
+    occ, s, g = _small()
+    occ = change.get("occ", occ)
+    if "occ_block" in change:
+        occ = occ.copy()
+        occ[0, 1, 1] = True
+    with pytest.raises(ValueError, match=match):
+        plan_batch(occ, change.get("start", s), change.get("goal", g))
+
+
+def test_bad_heuristics():
+    occ, s, g = _small()
+    cfg = PlannerConfig(algorithm="hrrt_star", iterations=100)
+    with pytest.raises(ValueError, match="pass heuristic_BxHxW"):
+        plan_batch(occ, s, g, None, config=cfg)
+    with pytest.raises(ValueError, match=r"shape \(1, h, w\)"):
+        plan_batch(occ, s, g, np.ones((16, 16)), config=cfg)
+    with pytest.raises(ValueError, match=">= 0"):
+        plan_batch(occ, s, g, -np.ones((1, 8, 8)), config=cfg)
+    with pytest.warns(UserWarning, match="all zero"):
+        r = plan_batch(occ, s, g, np.zeros((1, 8, 8)), config=cfg)
+    assert np.isfinite(r.cost).all() or not r.success.any()  # ran, uniformly
+
+
+def test_bad_config_is_named():
+    with pytest.raises(ValueError, match="PlannerConfig.algorithm"):
+        PlannerConfig(algorithm="prm")
+    with pytest.raises(ValueError, match="multiple of record_every"):
+        PlannerConfig(iterations=150, record_every=100)
+    with pytest.raises(ValueError, match="heuristic_prob"):
+        PlannerConfig(heuristic_prob=1.5)
+
+
+def test_heuristic_sampling_follows_the_mask():
+    from rgm_jax.planner import sampling
+
+    mask = np.zeros((8, 8), np.float32)
+    mask[2, 5] = 3.0
+    mask[6, 1] = 1.0
+    cdf = sampling.heuristic_cdf(jnp.asarray(mask))
+    keys = jax.random.split(jax.random.key(0), 4000)
+    pts = np.asarray(jax.vmap(lambda k: sampling.from_cdf(k, cdf, 8, 8))(keys))
+    cells = np.floor(pts).astype(int)
+    in_a = (cells[:, 0] == 5) & (cells[:, 1] == 2)
+    in_b = (cells[:, 0] == 1) & (cells[:, 1] == 6)
+    assert (in_a | in_b).all()
+    assert in_a.mean() == pytest.approx(0.75, abs=0.03)
+
+
+def test_informed_samples_stay_in_the_ellipse():
+    from rgm_jax.planner import sampling
+
+    s, g = jnp.array([4.0, 4.0]), jnp.array([12.0, 4.0])
+    keys = jax.random.split(jax.random.key(0), 2000)
+    pts = jax.vmap(lambda k: sampling.informed(k, s, g, jnp.float32(10.0), 16, 16, 8))(keys)
+    pts = np.asarray(pts)
+    sums = np.linalg.norm(pts - np.asarray(s), axis=1) + np.linalg.norm(pts - np.asarray(g),
+                                                                        axis=1)
+    assert (sums <= 10.0 + 1e-4).all()
+    assert sums.max() > 9.5  # fills the ellipse out to its boundary, not just the focal line
+
+
+def test_single_problem_api_matches_batch():
+    occ, s, g = _small()
+    cfg = PlannerConfig(iterations=200)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        one = plan(occ[0], s[0], g[0], key=jax.random.key(5), config=cfg)
+    batch = plan_batch(occ, s, g, None, jax.random.key(5)[None], cfg)
+    np.testing.assert_array_equal(one.cost, batch.cost[0])
