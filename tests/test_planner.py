@@ -106,7 +106,8 @@ def test_rrt_star_converges_and_never_beats_the_optimum(rrt_star_runs):
     assert (np.diff(curve, axis=-1) <= 1e-5 * curve[..., 1:]).all()
     np.testing.assert_allclose(res.cost_curve[..., -1], res.cost, rtol=1e-6)
     # hit_iter agrees with the curve: once 1.05 * opt is hit, later records are below it.
-    hit, target = res.hit_iter[..., 1], 1.05 * OPT[None]
+    hit = res.hit_iter[..., 1]
+    target = np.broadcast_to(1.05 * OPT[None], hit.shape)
     assert (res.cost[hit > 0] <= (target * (1 + 1e-6))[hit > 0]).all()
     assert (hit[res.cost < target * (1 - 1e-6)] > 0).all()
 
