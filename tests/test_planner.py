@@ -39,7 +39,8 @@ def _maps():
 
 
 OCC, START, GOAL = _maps()
-OPT = np.array([geometry.optimal_cost(o, s, g)[0] for o, s, g in zip(OCC, START, GOAL)])
+OPT = np.array([geometry.optimal_cost(o, s, g)[0]
+                for o, s, g in zip(OCC, START, GOAL, strict=True)])
 BUDGET = 3000  # the stated budget within which RRT* must come within 5 % of the optimum
 CFG = PlannerConfig(algorithm="rrt_star", iterations=BUDGET, max_nodes=3072, step=3.0,
                     record_every=100)
@@ -117,7 +118,7 @@ def test_same_key_same_result_different_key_different_tree(rrt_star_runs):
     small = CFG.replace(iterations=300)
     a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[:2], small))
     b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[:2], small))
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     # A seed's run does not depend on which other seeds share the batch (up to fusion ulps).
     c = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[0], small))

@@ -31,6 +31,7 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
 
 
 plan_batch_jit = jax.jit(_core, static_argnames=("cfg",))
+DEFAULT = PlannerConfig()
 
 
 def _points(name: str, p, B: int, occ: np.ndarray) -> np.ndarray:
@@ -74,7 +75,7 @@ def plan_batch(
     goal_Bx2,
     heuristic_BxHxW=None,
     keys=None,
-    config: PlannerConfig = PlannerConfig(),
+    config: PlannerConfig = DEFAULT,
     *,
     opt_cost_B=None,
     seed: int = 0,
@@ -132,7 +133,7 @@ def plan_batch(
 
 
 def plan(occ_HxW, start_2, goal_2, heuristic_HxW=None, key=None,
-         config: PlannerConfig = PlannerConfig(), *, opt_cost=None, seed: int = 0) -> PlanResult:
+         config: PlannerConfig = DEFAULT, *, opt_cost=None, seed: int = 0) -> PlanResult:
     """One problem: ``plan_batch`` with B = 1, batch axis removed."""
     occ = np.asarray(occ_HxW)
     if occ.ndim != 2:

@@ -1,4 +1,4 @@
-"""Planner configuration: one frozen dataclass, hashable, so jit can take it as a static argument."""
+"""Planner configuration: a frozen, hashable dataclass, so jit can take it as a static argument."""
 
 from __future__ import annotations
 

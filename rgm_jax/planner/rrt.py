@@ -66,7 +66,7 @@ def rewire_radius(n: jax.Array, H: int, W: int, cfg: PlannerConfig) -> jax.Array
 
 
 def knn_count(n: jax.Array, cfg: PlannerConfig) -> jax.Array:
-    """OMPL's k-nearest RRT* count ``ceil(k_rrt log c)``, k_rrt = rewire_factor 2^(d+1) e (1 + 1/d)."""
+    """OMPL's k-nearest count ``ceil(k_rrt log c)``, k_rrt = rewire_factor 2^(d+1) e (1 + 1/d)."""
     k_rrt = cfg.rewire_factor * (2**3) * math.e * (1 + 1 / 2)
     c = (n + 1).astype(jnp.float32)
     return jnp.ceil(k_rrt * jnp.log(c)).astype(jnp.int32)
