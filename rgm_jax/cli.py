@@ -129,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rgm_jax.distributed import split_cpu_into_devices
+
+    split_cpu_into_devices()  # before jax loads: plan_batch then shards over every core
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)

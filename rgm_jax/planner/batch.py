@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import jax
@@ -32,6 +33,56 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
 
 plan_batch_jit = jax.jit(_core, static_argnames=("cfg",))
 DEFAULT = PlannerConfig()
+
+
+@functools.lru_cache(maxsize=32)
+def _sharded_core(cfg: PlannerConfig, n_dev: int, seeded: bool, has_heur: bool):
+    """``_core`` with the problem axis split over the first ``n_dev`` devices (shard_map).
+
+    Problems are independent, so each device plans its share with no communication. On a CPU
+    this needs ``--xla_force_host_platform_device_count``: one XLA device keeps ~1.1 of 2 cores
+    busy, two run the same batch 2.6x faster here (experiments/results/bench.md).
+    """
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
+
+    mesh = Mesh(np.array(jax.devices()[:n_dev]), ("p",))
+    pb = P("p")
+    kspec = P(None, "p") if seeded else pb
+    in_specs = (pb, pb, pb, pb if has_heur else None, kspec, pb)
+
+    def f(occ, s, g, h, k, o):
+        return _core(occ, s, g, h, k, o, cfg)
+
+    # check_vma=False: the loop carries start replicated and become per-device; nothing here
+    # communicates, so the varying-axis check has nothing to protect.
+    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=kspec,
+                                 check_vma=False))
+
+
+def _run(occ, start, goal, heur, keys, opt, cfg: PlannerConfig, devices: int | None):
+    n_dev = len(jax.devices()) if devices is None else devices
+    if not 1 <= n_dev <= len(jax.devices()):
+        raise ValueError(f"devices={devices}: must be between 1 and the {len(jax.devices())} "
+                         "available")
+    B = occ.shape[0]
+    if n_dev == 1 or B == 1:
+        return plan_batch_jit(occ, start, goal, heur, keys, opt, cfg=cfg)
+    pad = (-B) % n_dev  # pad with copies of problem 0, dropped again below
+
+    def padded(x, axis=0):
+        if x is None or pad == 0:
+            return x
+        idx = jnp.concatenate([jnp.arange(B), jnp.zeros(pad, jnp.int32)])
+        return jnp.take(x, idx, axis=axis)
+
+    seeded = keys.ndim == 2
+    fn = _sharded_core(cfg, n_dev, seeded, heur is not None)
+    res = fn(padded(occ), padded(start), padded(goal), padded(heur),
+             padded(keys, 1 if seeded else 0), padded(opt))
+    if pad:
+        res = jax.tree.map(lambda x: x[:, :B] if seeded else x[:B], res)
+    return res
 
 
 def _points(name: str, p, B: int, occ: np.ndarray) -> np.ndarray:
@@ -79,6 +130,7 @@ def plan_batch(
     *,
     opt_cost_B=None,
     seed: int = 0,
+    devices: int | None = None,
 ) -> PlanResult:
     """Plan B problems at once (and S seeds of each when ``keys`` is ``[S, B]``).
 
@@ -87,6 +139,7 @@ def plan_batch(
     algorithms; an all-zero heuristic falls back to uniform sampling with a warning.
     keys: a key, ``[B]`` keys, or ``[S, B]`` keys (None: from ``seed``).
     opt_cost_B: exact optimal costs, when known, for ``hit_iter``.
+    devices: how many of ``jax.devices()`` share the problems (default: all of them).
     Returns a ``PlanResult`` whose leaves lead with ``[B]`` or ``[S, B]``.
     """
     occ = np.asarray(occ_BxHxW)
@@ -125,11 +178,9 @@ def plan_batch(
         opt = np.asarray(opt_cost_B, np.float32)
         if opt.shape != (B,):
             raise ValueError(f"opt_cost_B must have shape ({B},), got {opt.shape}")
-    return plan_batch_jit(
-        jnp.asarray(occ), jnp.asarray(start), jnp.asarray(goal),
-        None if heur is None else jnp.asarray(heur), _keys(keys, seed, B), jnp.asarray(opt),
-        cfg=config,
-    )
+    return _run(jnp.asarray(occ), jnp.asarray(start), jnp.asarray(goal),
+                None if heur is None else jnp.asarray(heur), _keys(keys, seed, B),
+                jnp.asarray(opt), config, devices)
 
 
 def plan(occ_HxW, start_2, goal_2, heuristic_HxW=None, key=None,

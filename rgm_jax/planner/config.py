@@ -38,6 +38,9 @@ class PlannerConfig:
     record_every: int = 100
     stop_at_first: bool = False  # stop (done = True) at the first solution, as RRT ground truth
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)  # iterations to cost <= r * optimum
+    # How a rewire's cost drop reaches the subtree (both exact): "relax" pushes it down one
+    # level per round from the rewired nodes; "doubling" re-sums every path by pointer jumping.
+    cost_update: Literal["relax", "doubling"] = "relax"
 
     def __post_init__(self):
         def bad(field, why):
@@ -63,6 +66,8 @@ class PlannerConfig:
             v = getattr(self, f)
             if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
                 bad(f, "must be a probability in [0, 1]")
+        if self.cost_update not in ("relax", "doubling"):
+            bad("cost_update", "must be 'relax' or 'doubling'")
         if any(not (r >= 1.0) for r in self.target_ratios):
             bad("target_ratios", "every ratio must be >= 1")
 

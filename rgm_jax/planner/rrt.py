@@ -16,7 +16,7 @@ from flax import struct
 from rgm_jax.geometry import point_free, segment_free, segments_free
 from rgm_jax.planner import sampling
 from rgm_jax.planner.config import PlannerConfig
-from rgm_jax.planner.tree import Tree, empty_tree, extract_path, path_costs
+from rgm_jax.planner.tree import Tree, empty_tree, extract_path, path_costs, relax_subtrees
 
 INF = jnp.float32(jnp.inf)
 REWIRE_EPS = 1e-6  # a rewire must gain more than this, so float ties can never close a cycle
@@ -99,6 +99,22 @@ def _argmin(v_N: jax.Array) -> jax.Array:
     return jnp.min(jnp.where(v_N == m, jnp.arange(v_N.shape[0]), v_N.shape[0] - 1))
 
 
+def _count_upto(mask_N: jax.Array) -> jax.Array:
+    """Inclusive running count of a bool mask, ``[N]`` int32.
+
+    Two small matmuls over blocks of 32 instead of ``jnp.cumsum``: XLA:CPU lowers cumsum to a
+    padded reduce-window that cost ~10 us a problem per iteration here, this costs ~0.3 us.
+    Exact: float32 holds integers up to 2^24.
+    """
+    N = mask_N.shape[0]
+    blk = 32
+    nb = -(-N // blk)
+    x = jnp.pad(mask_N.astype(jnp.float32), (0, nb * blk - N)).reshape(nb, blk)
+    inner = x @ jnp.triu(jnp.ones((blk, blk), jnp.float32))  # within-block inclusive
+    before = inner[:, -1] @ jnp.triu(jnp.ones((nb, nb), jnp.float32), 1)  # earlier blocks
+    return (inner + before[:, None]).reshape(-1)[:N].astype(jnp.int32)
+
+
 def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
     """Up to K node indices with ``d2 <= r2``, lowest index first, without a sort.
 
@@ -106,7 +122,7 @@ def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
     then the set is truncated, and ``n_truncated`` in the result counts it).
     """
     N = d2_N.shape[0]
-    csum = jnp.cumsum((d2_N <= r2).astype(jnp.int32))
+    csum = _count_upto(d2_N <= r2)
     idx_K = jnp.searchsorted(csum, jnp.arange(1, K + 1, dtype=jnp.int32), side="left",
                              method="scan_unrolled")
     return jnp.where(jnp.arange(K) < csum[-1], idx_K, N), csum[-1]
@@ -136,7 +152,6 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, key, cfg: Plan
     parent, edge = tree.parent, tree.edge
     if cfg.rewires:
         d2n = jnp.where(used, (tree.x - x_new[0]) ** 2 + (tree.y - x_new[1]) ** 2, INF)
-        d2n = d2n.at[i_near].set(INF)  # the nearest is the fallback parent, checked already
         if cfg.neighbors == "radius":
             r2 = rewire_radius(tree.n, H, W, cfg) ** 2
         else:
@@ -177,8 +192,13 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, key, cfg: Plan
     py = tree.y.at[slot].set(x_new[1], mode="drop")
     cost = tree.cost.at[slot].set(tree.cost[parent_new] + edge_new, mode="drop")
     if cfg.rewires:
-        # A rewire lowers the cost of the whole subtree below it: recompute exactly.
-        cost = jnp.where(rewired, path_costs(parent, edge, rewired), cost)
+        # A rewire lowers the cost of the whole subtree below it, exactly.
+        if cfg.cost_update == "doubling":
+            cost = jnp.where(rewired, path_costs(parent, edge, rewired), cost)
+        else:
+            cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
+            fresh = jnp.zeros((N,), bool).at[nb_drop].set(True, mode="drop")
+            cost = relax_subtrees(parent, edge, cost, fresh)
 
     g_dist = jnp.linalg.norm(goal - x_new)
     near_goal = ok & (g_dist <= cfg.goal_radius)

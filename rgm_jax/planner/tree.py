@@ -47,28 +47,88 @@ def empty_tree(start_2: jax.Array, max_nodes: int) -> Tree:
     )
 
 
-def path_costs(parent_N: jax.Array, edge_N: jax.Array, run: jax.Array | bool = True) -> jax.Array:
-    """Exact cost-to-root of every node by pointer doubling: ``cost[i] = sum of edges to root``.
+def _flat_vmap_rule(fn, n_node_args):
+    """A vmap rule that runs ``fn`` once over the B problems laid end to end.
 
-    After round k, ``acc[i]`` sums the 2^k edges above i and ``nxt[i]`` is the 2^k-th ancestor, so
-    ceil(log2(depth + 1)) rounds suffice; the loop stops as soon as every pointer reached the
-    root, which keeps shallow trees cheap. The round cap only guards against a cycle. With
-    ``run`` False no round is made (the result is then meaningless): under ``vmap`` this lets the
-    loop run only as long as the deepest tree that needs it, where a ``cond`` would run both ways.
+    vmap of a gather builds [B, N, 2] index tuples (~40 % of an RRT* iteration here); one flat
+    gather over B * N nodes, parents offset by b * N, does the same work without them. The
+    first argument is ``parent``; the first ``n_node_args`` are per node; the rest are flags
+    per problem (or per node, after an inner flattening). Nested vmaps (seeds x problems)
+    flatten again through the same rule.
     """
+
+    def rule(axis_size, in_batched, *args):
+        B = axis_size
+        args = [x if b else jnp.broadcast_to(x, (B,) + jnp.shape(x))
+                for x, b in zip(args, in_batched, strict=True)]
+        shape = args[0].shape
+        N = shape[-1]
+        offset = (jnp.arange(B, dtype=args[0].dtype) * N)[:, None]
+        flat = [(args[0] + offset).reshape(-1)] + [a.reshape(-1) for a in args[1:n_node_args]]
+        for a in args[n_node_args:]:
+            flat.append(jnp.broadcast_to(a[:, None] if a.ndim == 1 else a, shape).reshape(-1))
+        flat.append(jnp.broadcast_to(offset, shape).reshape(-1))  # each node's root
+        return fn(*flat).reshape(shape), True
+
+    return rule
+
+
+def _path_costs(parent_N, edge_N, run, root_N):
     N = parent_N.shape[0]
     max_rounds = max(1, math.ceil(math.log2(N)) + 1)
 
     def cond(c):
         _, nxt, k = c
-        return jnp.any(nxt != 0) & (k < max_rounds) & run
+        return jnp.any((nxt != root_N) & run) & (k < max_rounds)
 
     def body(c):
         acc, nxt, k = c
         return acc + acc[nxt], nxt[nxt], k + 1
 
-    acc, _, _ = jax.lax.while_loop(cond, body, (edge_N, parent_N, jnp.array(0, jnp.int32)))
-    return acc
+    return jax.lax.while_loop(cond, body, (edge_N, parent_N, jnp.array(0, jnp.int32)))[0]
+
+
+@jax.custom_batching.custom_vmap
+def path_costs(parent_N: jax.Array, edge_N: jax.Array, run: jax.Array | bool = True) -> jax.Array:
+    """Exact cost-to-root of every node by pointer doubling: ``cost[i] = sum of edges to root``.
+
+    Node 0 is the root. After round k, ``acc[i]`` sums the 2^k edges above i and ``nxt[i]`` is
+    the 2^k-th ancestor, so ceil(log2(depth + 1)) rounds suffice; the loop stops once every
+    pointer reached the root, which keeps shallow trees cheap. The round cap only guards
+    against a cycle. With ``run`` False no round is made (the result is then meaningless):
+    under ``vmap`` the loop runs only as long as the deepest tree that needs it.
+    """
+    return _path_costs(parent_N, edge_N, run, 0)
+
+
+path_costs.def_vmap(_flat_vmap_rule(_path_costs, 2))
+
+
+def _relax_subtrees(parent_N, edge_N, cost_N, fresh_N, root_N):
+    N = parent_N.shape[0]
+
+    def cond(c):
+        _, front, k = c
+        return jnp.any(front) & (k < N)
+
+    def body(c):
+        cost, front, k = c
+        below = front[parent_N] & (jnp.arange(N) != root_N)
+        return jnp.where(below, cost[parent_N] + edge_N, cost), below, k + 1
+
+    return jax.lax.while_loop(cond, body, (cost_N, fresh_N, jnp.array(0, jnp.int32)))[0]
+
+
+@jax.custom_batching.custom_vmap
+def relax_subtrees(parent_N: jax.Array, edge_N: jax.Array, cost_N: jax.Array,
+                   fresh_N: jax.Array) -> jax.Array:
+    """Push exact costs down from the ``fresh`` nodes (whose cost is already exact) to all
+    their descendants, one tree level per round: ``height of the tallest fresh subtree`` rounds.
+    """
+    return _relax_subtrees(parent_N, edge_N, cost_N, fresh_N, 0)
+
+
+relax_subtrees.def_vmap(_flat_vmap_rule(_relax_subtrees, 4))
 
 
 def extract_path(tree: Tree, node: jax.Array, goal_2: jax.Array, found: jax.Array):
