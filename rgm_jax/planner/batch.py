@@ -19,16 +19,22 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
         heur_BxHxW = jnp.maximum(
             jax.image.resize(heur_BxHxW.astype(jnp.float32), (B, H, W), "linear"), 0.0
         )
+    seeded = keys.ndim == 2
+    S = keys.shape[0] if seeded else 1
+    # Every (seed, problem) run is one row; rows go through in chunks of cfg.chunk, vmapped
+    # within a chunk and one chunk after another, so the working set stays in cache.
+    b_R = jnp.tile(jnp.arange(B), S)
+    k_R = keys.reshape(-1)
 
-    def one(occ, s, g, h, k, o):
-        return plan_one(occ, s, g, h, k, o, cfg)
+    def one(args):
+        b, k = args
+        h = None if heur_BxHxW is None else heur_BxHxW[b]
+        return plan_one(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, k, opt_B[b], cfg)
 
-    over_problems = jax.vmap(one, in_axes=(0, 0, 0, 0 if heur_BxHxW is not None else None, 0, 0))
-    if keys.ndim == 2:  # [S, B]: seeds outside, the problems shared by every seed
-        return jax.vmap(over_problems, in_axes=(None, None, None, None, 0, None))(
-            occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B
-        )
-    return over_problems(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B)
+    res = jax.lax.map(one, (b_R, k_R), batch_size=min(cfg.chunk, S * B))
+    if seeded:
+        res = jax.tree.map(lambda x: x.reshape((S, B) + x.shape[1:]), res)
+    return res
 
 
 plan_batch_jit = jax.jit(_core, static_argnames=("cfg",))

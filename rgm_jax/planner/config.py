@@ -40,7 +40,11 @@ class PlannerConfig:
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)  # iterations to cost <= r * optimum
     # How a rewire's cost drop reaches the subtree (both exact): "relax" pushes it down one
     # level per round from the rewired nodes; "doubling" re-sums every path by pointer jumping.
-    cost_update: Literal["relax", "doubling"] = "relax"
+    cost_update: Literal["relax", "doubling"] = "doubling"
+    # Runs vmapped together on one device; more go through in sequence (lax.map). Small
+    # chunks keep the buffers in cache: 512 problems x 2048 nodes ran 20 us per problem-
+    # iteration in one vmap, 12 in chunks of 32 and 9-12 in chunks of 2-8 (2-core CPU).
+    chunk: int = 8
 
     def __post_init__(self):
         def bad(field, why):
@@ -50,7 +54,7 @@ class PlannerConfig:
             bad("algorithm", f"must be one of {ALGORITHMS}")
         if self.neighbors not in ("radius", "knn"):
             bad("neighbors", "must be 'radius' or 'knn'")
-        for f in ("iterations", "max_nodes", "record_every", "k_near", "informed_tries"):
+        for f in ("iterations", "max_nodes", "record_every", "k_near", "informed_tries", "chunk"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(f, "must be a positive int")
