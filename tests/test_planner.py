@@ -127,6 +127,16 @@ def test_same_key_same_result_different_key_different_tree(rrt_star_runs):
     assert not np.array_equal(rrt_star_runs.tree.x[0], rrt_star_runs.tree.x[1])
 
 
+def test_chunking_does_not_change_results():
+    keys = jax.random.split(jax.random.key(4), len(OCC))
+    small = CFG.replace(iterations=300)
+    a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small.replace(chunk=1)))
+    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small.replace(chunk=4)))
+    np.testing.assert_allclose(a.cost_curve, b.cost_curve, rtol=1e-5)
+    np.testing.assert_array_equal(a.first_iter, b.first_iter)
+    np.testing.assert_array_equal(a.nodes, b.nodes)
+
+
 def test_compiles_once_for_new_problems(rrt_star_runs):
     before = plan_batch_jit._cache_size()
     occ = np.roll(OCC, 3, axis=2)
@@ -179,11 +189,13 @@ def test_hrrt_star_with_corridor_finds_first_path_sooner():
     assert np.median(r_h.cost) <= np.median(r_u.cost)
 
 
-@pytest.mark.parametrize("alg", ["rrt", "informed_rrt_star", "hrrt_star_informed"])
+@pytest.mark.parametrize("alg", ["rrt", "informed_rrt_star", "hrrt_star_informed", "knn"])
 def test_other_algorithms_solve_and_stay_valid(alg):
     b = 1
-    cfg = PlannerConfig(algorithm=alg, iterations=1500, max_nodes=2048, step=3.0,
-                        stop_at_first=(alg == "rrt"))
+    knn = alg == "knn"
+    cfg = PlannerConfig(algorithm="rrt_star" if knn else alg, iterations=1500, max_nodes=2048,
+                        step=3.0, stop_at_first=(alg == "rrt"),
+                        neighbors="knn" if knn else "radius")
     heur = geometry.corridor(OCC[b], START[b], GOAL[b], 0.2)[None].astype(np.float32)
     keys = jax.random.split(jax.random.key(2), (8, 1))
     r = jax.device_get(plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1],

@@ -31,7 +31,8 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
         h = None if heur_BxHxW is None else heur_BxHxW[b]
         return plan_one(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, k, opt_B[b], cfg)
 
-    res = jax.lax.map(one, (b_R, k_R), batch_size=min(cfg.chunk, S * B))
+    chunk = cfg.chunk or (8 if jax.default_backend() == "cpu" else S * B)
+    res = jax.lax.map(one, (b_R, k_R), batch_size=min(chunk, S * B))
     if seeded:
         res = jax.tree.map(lambda x: x.reshape((S, B) + x.shape[1:]), res)
     return res

@@ -41,10 +41,11 @@ class PlannerConfig:
     # How a rewire's cost drop reaches the subtree (both exact): "relax" pushes it down one
     # level per round from the rewired nodes; "doubling" re-sums every path by pointer jumping.
     cost_update: Literal["relax", "doubling"] = "doubling"
-    # Runs vmapped together on one device; more go through in sequence (lax.map). Small
-    # chunks keep the buffers in cache: 512 problems x 2048 nodes ran 20 us per problem-
-    # iteration in one vmap, 12 in chunks of 32 and 9-12 in chunks of 2-8 (2-core CPU).
-    chunk: int = 8
+    # Runs vmapped together on one device; more go through in sequence (lax.map). On a CPU
+    # small chunks keep the buffers in cache: 512 problems x 2048 nodes ran 20 us per
+    # problem-iteration in one vmap, 12 in chunks of 32, 9-12 in chunks of 2-8 (2 cores).
+    # None: 8 on a CPU, the whole batch on an accelerator (its lanes want width).
+    chunk: int | None = None
 
     def __post_init__(self):
         def bad(field, why):
@@ -54,7 +55,9 @@ class PlannerConfig:
             bad("algorithm", f"must be one of {ALGORITHMS}")
         if self.neighbors not in ("radius", "knn"):
             bad("neighbors", "must be 'radius' or 'knn'")
-        for f in ("iterations", "max_nodes", "record_every", "k_near", "informed_tries", "chunk"):
+        if self.chunk is not None and (not isinstance(self.chunk, int) or self.chunk < 1):
+            bad("chunk", "must be None or a positive int")
+        for f in ("iterations", "max_nodes", "record_every", "k_near", "informed_tries"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(f, "must be a positive int")
