@@ -72,17 +72,23 @@ def knn_count(n: jax.Array, cfg: PlannerConfig) -> jax.Array:
     return jnp.ceil(k_rrt * jnp.log(c)).astype(jnp.int32)
 
 
-def _sample(key, t_state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
-    k_mode, k_h, k_u, k_goal = jax.random.split(key, 4)
-    del k_goal
-    u_goal, u_heur = jax.random.uniform(k_mode, (2,))
+def n_uniforms(cfg: PlannerConfig) -> int:
+    """Uniforms one iteration draws: goal bias and heuristic coins, the base sample, the
+    heuristic's cell and offset."""
+    base = 2 * cfg.informed_tries if cfg.informed else 2
+    return 2 + base + (3 if cfg.uses_heuristic else 0)
+
+
+def _sample(u: jax.Array, t_state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
+    u_goal, u_heur = u[0], u[1]
+    nb = 2 * cfg.informed_tries if cfg.informed else 2
+    u_base = u[2:2 + nb]
     if cfg.informed:
-        x_base = sampling.informed(k_u, start, goal, t_state.best_cost, H, W, cfg.informed_tries)
+        x = sampling.informed(u_base, start, goal, t_state.best_cost, H, W)
     else:
-        x_base = sampling.uniform(k_u, H, W)
-    x = x_base
+        x = sampling.uniform(u_base, H, W)
     if cfg.uses_heuristic:
-        x_h = sampling.from_cdf(k_h, cdf, H, W)
+        x_h = sampling.from_cdf(u[2 + nb:5 + nb], cdf, H, W)
         # The paper: heuristic when P(i) > P_h, i.e. with probability heuristic_prob = 1 - P_h.
         use_h = (u_heur < cfg.heuristic_prob) & (cdf[-1] > 0)
         if cfg.informed:
@@ -128,7 +134,8 @@ def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
     return jnp.where(jnp.arange(K) < csum[-1], idx_K, N), csum[-1]
 
 
-def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, key, cfg: PlannerConfig):
+def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: PlannerConfig):
+    """Iteration ``t`` (0-based) with its uniforms ``u`` ``[n_uniforms(cfg)]``."""
     H, W = occ.shape
     N, K = cfg.max_nodes, min(cfg.k_near, cfg.max_nodes)
     L = cfg.max_segment
@@ -136,7 +143,7 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, key, cfg: Plan
     active = (state.done_iter < 0) & (tree.n < N)
     used = jnp.arange(N) < tree.n
 
-    x_rand = _sample(jax.random.fold_in(key, t), state, start, goal, cdf, H, W, cfg)
+    x_rand = _sample(u, state, start, goal, cdf, H, W, cfg)
     d2 = jnp.where(used, (tree.x - x_rand[0]) ** 2 + (tree.y - x_rand[1]) ** 2, INF)
     i_near = _argmin(d2)
     x_near = jnp.stack([tree.x[i_near], tree.y[i_near]])
@@ -277,9 +284,12 @@ def plan_one(
     )
 
     def record(state, c):
+        # One draw for the whole chunk: record c's randomness depends on (key, c) only.
+        u_IxU = jax.random.uniform(jax.random.fold_in(key, c), (cfg.record_every, n_uniforms(cfg)))
+
         def body(i, s):
             return _iteration(s, c * cfg.record_every + i, occ_HxW, start, goal, cdf, opt_cost,
-                              key, cfg)
+                              u_IxU[i], cfg)
 
         state = jax.lax.fori_loop(0, cfg.record_every, body, state)
         return state, state.best_cost
