@@ -295,7 +295,23 @@ def plan_one(
         return state, state.best_cost
 
     n_rec = cfg.iterations // cfg.record_every
-    state, curve = jax.lax.scan(record, state, jnp.arange(n_rec))
+    if cfg.stop_at_first:
+        # Runs that stop at their first path (RRT ground truth) leave the loop once every
+        # run vmapped beside them is done: a chunk of RRT runs rarely needs the full budget.
+        def cond(c):
+            st, _, r = c
+            return (st.done_iter < 0) & (r < n_rec)
+
+        def step(c):
+            st, curve, r = c
+            st, best = record(st, r)
+            return st, curve.at[r].set(best), r + 1
+
+        curve0 = jnp.full((n_rec,), INF)
+        state, curve, r_end = jax.lax.while_loop(cond, step, (state, curve0, jnp.array(0)))
+        curve = jnp.where(jnp.arange(n_rec) < r_end, curve, state.best_cost)
+    else:
+        state, curve = jax.lax.scan(record, state, jnp.arange(n_rec))
     found = jnp.isfinite(state.best_cost)
     path, path_len = extract_path(state.tree, state.best_node, goal, found)
     return PlanResult(
