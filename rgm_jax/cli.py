@@ -94,6 +94,22 @@ def cmd_bench_planner(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_data_build(a: argparse.Namespace) -> int:
+    import dataclasses
+
+    from rgm_jax import data
+
+    cfg = data.PRESETS[a.preset]
+    if a.seed is not None:
+        cfg = dataclasses.replace(cfg, seed=a.seed)
+    man = data.build(cfg, a.out)
+    kept = sum(c["kept"] for f in man["counts"].values() for c in f.values())
+    dropped = sum(c["dropped"] for f in man["counts"].values() for c in f.values())
+    print(f"dataset {cfg.name}: {kept} problems in {len(man['shards'])} shards "
+          f"({dropped} dropped: ground truth failed); wrote {a.out}/manifest.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from rgm_jax.planner.config import ALGORITHMS
 
@@ -117,6 +133,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--optimal", action="store_true",
                     help="also compute the exact optimal cost (visibility graph)")
     pl.set_defaults(fn=cmd_plan)
+
+    da = sub.add_parser("data", help="datasets")
+    dsub = da.add_subparsers(dest="what", required=True)
+    db = dsub.add_parser("build", help="build (or resume building) a dataset")
+    db.add_argument("--preset", choices=("tiny", "small", "paper"), required=True)
+    db.add_argument("--out", required=True)
+    db.add_argument("--seed", type=int)
+    db.set_defaults(fn=cmd_data_build)
 
     be = sub.add_parser("bench", help="benchmarks")
     bsub = be.add_subparsers(dest="what", required=True)

@@ -1,0 +1,312 @@
+"""The dataset: presets, a resumable sharded build, and a batch iterator for training.
+
+A dataset directory holds ``manifest.json`` and shards ``{split}-{family}-{k:04d}.npz``. Every
+(split, family, map index) has its own key, ``fold_in`` of the seed, so a shard's content does
+not depend on which other shards exist: a killed build rerun with the same command writes the
+missing shards byte for byte as an uninterrupted build would.
+
+Shard arrays (P problems on M maps): ``maps`` bool [M, h, w] at the planning resolution,
+``maps_model`` bool [M, s, s] and ``heuristic`` uint8 [P, s, s] (0..255) at the model
+resolution s, ``map_index`` int32 [P] (into ``maps``), ``start``, ``goal`` float32 [P, 2] at
+the planning resolution, ``quality`` float32 [P] (rrt50: the runs' success rate).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+import zlib
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rgm_jax import ground_truth, maps, problems
+from rgm_jax.ground_truth import GroundTruthConfig
+from rgm_jax.io_utils import write_json_atomic
+from rgm_jax.problems import ProblemConfig
+
+FORMAT_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class SplitSpec:
+    """``maps`` maps of ``family`` with ``pairs`` start/goal problems each."""
+
+    split: str
+    family: str
+    maps: int
+    pairs: int
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetConfig:
+    name: str
+    parts: tuple[SplitSpec, ...]
+    plan_res: int = 64  # the planner's grid (the paper: 201)
+    model_res: int = 64  # the network's input (the paper: 64)
+    gt: GroundTruthConfig = GroundTruthConfig()
+    problem: ProblemConfig = ProblemConfig()
+    split: maps.MapSplit = maps.MapSplit()
+    problems_per_shard: int = 256
+    seed: int = 0
+
+    def to_json(self) -> dict:
+        """The resolved config as plain JSON values (tuples become lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+def _parts(train_maps, train_pairs, test_maps, test_pairs, split: maps.MapSplit | None = None):
+    split = split or maps.MapSplit()
+    train = tuple(
+        SplitSpec("train", f, m, p)
+        for f, m, p in zip(split.train, train_maps, train_pairs, strict=True)
+    )
+    test = tuple(SplitSpec("test", f, test_maps, test_pairs) for f in split.train + split.unseen)
+    return train + test
+
+
+PRESETS = {
+    "tiny": DatasetConfig(
+        "tiny",
+        _parts((2, 2, 2), (2, 2, 2), 1, 2),
+        plan_res=32,
+        model_res=32,
+        gt=GroundTruthConfig(runs=8, iterations=3000),
+        problems_per_shard=8,
+    ),
+    "small": DatasetConfig("small", _parts((40, 17, 22), (8, 20, 8), 4, 8)),
+    # The paper's training set: 200 / 83 / 112 maps with 20 / 50 / 20 pairs, planned at 201.
+    "paper": DatasetConfig(
+        "paper",
+        _parts((200, 83, 112), (20, 50, 20), 20, 10),
+        plan_res=201,
+        gt=GroundTruthConfig(iterations=20000),
+    ),
+}
+
+
+def _key(cfg: DatasetConfig, part: SplitSpec, m: int) -> jax.Array:
+    tag = zlib.crc32(f"{part.split}/{part.family}".encode())
+    return jax.random.fold_in(jax.random.fold_in(jax.random.key(cfg.seed), tag), m)
+
+
+def shard_plan(cfg: DatasetConfig) -> list[tuple[str, SplitSpec, range]]:
+    """(shard name, part, map indices) for every shard, in build order."""
+    out = []
+    for part in cfg.parts:
+        per = max(1, cfg.problems_per_shard // part.pairs)
+        for k, m0 in enumerate(range(0, part.maps, per)):
+            out.append(
+                (f"{part.split}-{part.family}-{k:04d}", part, range(m0, min(m0 + per, part.maps)))
+            )
+    return out
+
+
+def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range) -> tuple[dict, dict]:
+    """Arrays of one shard and its report (problems dropped, and why)."""
+    R, s = cfg.plan_res, cfg.model_res
+    occ_M, st, gl, owner = [], [], [], []
+    for i, m in enumerate(idx):
+        k_map, k_prob = jax.random.split(_key(cfg, part, m))
+        occ = maps.generate(part.family, k_map, R)
+        a, b = problems.sample_problems(
+            occ, k_prob, part.pairs, cfg.problem, name=f"{part.family} map {m}"
+        )
+        occ_M.append(occ)
+        st.append(a)
+        gl.append(b)
+        owner += [i] * part.pairs
+    occ_M = np.stack(occ_M)
+    owner = np.asarray(owner, np.int32)
+    start, goal = np.concatenate(st), np.concatenate(gl)
+    k_gt = jax.random.fold_in(_key(cfg, part, idx.start), 1 << 20)
+    mask, quality = ground_truth.compute(occ_M[owner], start, goal, k_gt, cfg.gt)
+    keep = (quality >= cfg.gt.min_success) & mask.any(axis=(1, 2))
+    maps_model = ground_truth.to_model_res(occ_M, s) > 0.5
+    heur = ground_truth.to_model_res(mask[keep], s) * ~maps_model[owner[keep]]
+    arrays = dict(
+        maps=occ_M,
+        maps_model=maps_model,
+        map_index=owner[keep],
+        start=start[keep].astype(np.float32),
+        goal=goal[keep].astype(np.float32),
+        heuristic=np.round(heur * 255).astype(np.uint8),
+        quality=quality[keep].astype(np.float32),
+    )
+    report = dict(
+        problems=int(len(keep)),
+        kept=int(keep.sum()),
+        dropped=int((~keep).sum()),
+        dropped_quality=[round(float(q), 3) for q in quality[~keep]],
+    )
+    return arrays, report
+
+
+def _write_npz_atomic(path: Path, arrays: dict) -> str:
+    """Write to a temporary name, fsync, rename; return the sha256 of the bytes written."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        digest = sha256(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return digest
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> dict:
+    """Build (or finish building) the dataset in ``out``; returns the manifest.
+
+    Shards already listed in ``out/manifest.json`` with a matching hash are kept; a missing
+    shard, or one whose bytes no longer match its hash, is (re)built. The manifest is rewritten
+    atomically after every shard, so a killed build loses at most the shard in progress.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    mpath = out / "manifest.json"
+    done = {}
+    if mpath.exists():
+        old = json.loads(mpath.read_text())
+        if old.get("config") != cfg.to_json():
+            raise ValueError(
+                f"{mpath}: built with another config (preset "
+                f"{old.get('config', {}).get('name')!r}); use a new --out"
+            )
+        done = {s["file"]: s for s in old.get("shards", [])}
+    plan = shard_plan(cfg)
+    shards = []
+    for name, part, idx in tqdm(plan, desc=f"data {cfg.name}", disable=not progress):
+        f = f"{name}.npz"
+        prev = done.get(f)
+        if prev is not None and (out / f).exists() and sha256(out / f) == prev["sha256"]:
+            shards.append(prev)
+            continue
+        arrays, report = build_shard(cfg, part, idx)
+        digest = _write_npz_atomic(out / f, arrays)
+        shards.append(
+            dict(
+                file=f,
+                split=part.split,
+                family=part.family,
+                maps=[idx.start, idx.stop],
+                sha256=digest,
+                **report,
+            )
+        )
+        _write_manifest(mpath, cfg, shards, complete=False)
+    return _write_manifest(mpath, cfg, shards, complete=True)
+
+
+def _write_manifest(path: Path, cfg: DatasetConfig, shards: list[dict], complete: bool) -> dict:
+    counts: dict = {}
+    for s in shards:
+        c = counts.setdefault(s["split"], {}).setdefault(
+            s["family"], dict(maps=0, problems=0, kept=0, dropped=0)
+        )
+        c["maps"] += s["maps"][1] - s["maps"][0]
+        for k in ("problems", "kept", "dropped"):
+            c[k] += s[k]
+    man = dict(
+        format=FORMAT_VERSION,
+        complete=complete,
+        config=cfg.to_json(),
+        counts=counts,
+        ground_truth=cfg.gt.method,
+        seed=cfg.seed,
+        resolution=dict(plan=cfg.plan_res, model=cfg.model_res),
+        shards=shards,
+    )
+    write_json_atomic(path, man)
+    return man
+
+
+class CorruptShardError(ValueError):
+    """A shard whose bytes do not match the manifest's hash (the message names it)."""
+
+
+def load(root: str | os.PathLike, split: str = "train", families=None) -> dict:
+    """Every kept problem of ``split`` (optionally only ``families``), checked against the
+    manifest's hashes: dict of arrays as in a shard, with ``maps_model`` gathered per problem
+    (``[P, s, s]``) and ``family`` names per problem."""
+    root = Path(root)
+    mpath = root / "manifest.json"
+    if not mpath.exists():
+        raise FileNotFoundError(f"{mpath}: no dataset manifest (build one with rgm-jax data build)")
+    man = json.loads(mpath.read_text())
+    if not man.get("complete"):
+        raise ValueError(f"{mpath}: the build did not finish; run the same build command again")
+    parts: dict[str, list] = {}
+    for s in man["shards"]:
+        if s["split"] != split or (families is not None and s["family"] not in families):
+            continue
+        f = root / s["file"]
+        if not f.exists() or sha256(f) != s["sha256"]:
+            raise CorruptShardError(
+                f"{f}: missing or its sha256 does not match manifest.json; "
+                "rerun the build command to rebuild it"
+            )
+        with np.load(f) as z:
+            P = len(z["start"])
+            parts.setdefault("maps_model", []).append(z["maps_model"][z["map_index"]])
+            for k in ("heuristic", "start", "goal", "quality"):
+                parts.setdefault(k, []).append(z[k])
+            parts.setdefault("family", []).append(np.array([s["family"]] * P))
+    if not parts:
+        raise ValueError(f"{root}: no problems for split={split!r}, families={families}")
+    out = {k: np.concatenate(v) for k, v in parts.items()}
+    out["scale"] = np.float32(man["resolution"]["model"] / man["resolution"]["plan"])
+    return out
+
+
+def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
+    """Start and goal as disks of ``radius`` cells: float32 ``[B, size, size, 2]``."""
+    c = np.arange(size, dtype=np.float32) + 0.5  # cell centres
+    out = []
+    for p in (np.asarray(start_Bx2, np.float32), np.asarray(goal_Bx2, np.float32)):
+        d2 = (c[None, None, :] - p[:, 0, None, None]) ** 2 + (
+            c[None, :, None] - p[:, 1, None, None]
+        ) ** 2
+        out.append((d2 <= radius * radius).astype(np.float32))
+    return np.stack(out, axis=-1)
+
+
+def batches(data: dict, key: jax.Array, batch_size: int, *, disk_radius: float = 2.0):
+    """Endless shuffled batches (a new permutation each epoch, from ``key``), each a dict of
+    float32 in [0, 1]: ``map [B, s, s, 1]``, ``state [B, s, s, 2]``, ``heuristic [B, s, s, 1]``.
+    The last partial batch of an epoch is dropped so every batch has the same shape."""
+    P = len(data["start"])
+    if P < batch_size:
+        raise ValueError(f"batch_size={batch_size} exceeds the {P} problems selected")
+    s = data["heuristic"].shape[-1]
+    scale = float(data["scale"])
+    epoch = 0
+    while True:
+        perm = np.asarray(jax.random.permutation(jax.random.fold_in(key, epoch), P))
+        for i in range(0, P - batch_size + 1, batch_size):
+            b = perm[i : i + batch_size]
+            yield dict(
+                map=data["maps_model"][b, ..., None].astype(np.float32),
+                state=state_images(
+                    data["start"][b] * scale, data["goal"][b] * scale, s, disk_radius
+                ),
+                heuristic=(data["heuristic"][b, ..., None] / np.float32(255)),
+            )
+        epoch += 1

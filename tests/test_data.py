@@ -1,0 +1,148 @@
+"""The dataset pipeline on the tiny preset: ground truth, shards, manifest, resume, iterator."""
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from rgm_jax import data, geometry, ground_truth
+
+CFG = data.PRESETS["tiny"]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    man = data.build(CFG, out, progress=False)
+    return out, man
+
+
+def _files(out):
+    return {p.name: data.sha256(p) for p in sorted(out.glob("*.npz"))}
+
+
+def test_manifest_describes_the_shards(built):
+    out, man = built
+    assert man["complete"] and man["ground_truth"] == "rrt50" and man["seed"] == CFG.seed
+    assert man["resolution"] == {"plan": 32, "model": 32}
+    assert man == json.loads((out / "manifest.json").read_text())
+    assert {s["file"] for s in man["shards"]} == set(_files(out))
+    for s in man["shards"]:
+        assert data.sha256(out / s["file"]) == s["sha256"]
+        assert s["kept"] + s["dropped"] == s["problems"] == len(s["dropped_quality"]) + s["kept"]
+    train = man["counts"]["train"]
+    assert set(train) == set(CFG.split.train)
+    assert set(man["counts"]["test"]) == set(CFG.split.train + CFG.split.unseen)
+    assert sum(c["problems"] for c in train.values()) == sum(
+        p.maps * p.pairs for p in CFG.parts if p.split == "train")
+    assert not list(out.glob(".*.tmp")), "temporary files left behind"
+
+
+def test_ground_truth_is_free_and_connects(built):
+    out, man = built
+    n = 0
+    for s in man["shards"]:
+        with np.load(out / s["file"]) as z:
+            for i in range(len(z["start"])):
+                occ = z["maps"][z["map_index"][i]]
+                h = z["heuristic"][i] > 0
+                assert not (h & occ).any(), f"{s['file']}[{i}]: heuristic on an obstacle"
+                assert ground_truth.connects(h, z["start"][i], z["goal"][i]), s["file"]
+                assert z["quality"][i] >= CFG.gt.min_success
+                n += 1
+    assert n == sum(s["kept"] for s in man["shards"]) > 10
+
+
+def test_corridor_ground_truth_is_free_and_connects():
+    rng = np.random.default_rng(0)
+    occ = rng.random((3, 24, 24)) < 0.2
+    s, g = np.tile([1.5, 1.5], (3, 1)), np.tile([22.5, 22.5], (3, 1))
+    occ[:, 1, 1] = occ[:, 22, 22] = False
+    ok = np.array([np.isfinite(geometry.optimal_cost(o, a, b)[0])
+                   for o, a, b in zip(occ, s, g, strict=True)])
+    masks, q = ground_truth.corridor(occ[ok], s[ok], g[ok])
+    assert ok.any() and (q == 1).all()
+    for m, o, a, b in zip(masks, occ[ok], s[ok], g[ok], strict=True):
+        assert not (m & o).any() and ground_truth.connects(m, a, b)
+
+
+def test_rebuild_is_byte_identical_and_resumes(built, tmp_path):
+    out, man = built
+    again = tmp_path / "again"
+    data.build(CFG, again, progress=False)
+    assert _files(again) == _files(out)
+    # A killed build: one shard lost, one truncated, a temporary file left over.
+    names = sorted(_files(again))
+    (again / names[0]).unlink()
+    with open(again / names[1], "r+b") as f:
+        f.truncate(100)
+    (again / f".{names[2]}.xyz.tmp").write_bytes(b"partial")
+    untouched = again / names[3]
+    mtime = untouched.stat().st_mtime_ns
+    data.build(CFG, again, progress=False)
+    assert _files(again) == _files(out)
+    assert untouched.stat().st_mtime_ns == mtime, "a good shard was rebuilt"
+
+
+def test_corrupt_shard_is_never_read(built, tmp_path):
+    out, man = built
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    bad = next(s["file"] for s in man["shards"] if s["split"] == "train")
+    raw = bytearray((copy / bad).read_bytes())
+    raw[-50] ^= 0xFF
+    (copy / bad).write_bytes(bytes(raw))
+    with pytest.raises(data.CorruptShardError, match=bad):
+        data.load(copy, "train")
+    m = json.loads((copy / "manifest.json").read_text())
+    m["complete"] = False
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match="did not finish"):
+        data.load(copy, "train")
+    with pytest.raises(FileNotFoundError, match="manifest"):
+        data.load(tmp_path / "nothing")
+
+
+def test_other_config_in_the_same_folder_is_refused(built, tmp_path):
+    out, _ = built
+    copy = tmp_path / "c"
+    shutil.copytree(out, copy)
+    import dataclasses
+
+    with pytest.raises(ValueError, match="another config"):
+        data.build(dataclasses.replace(CFG, seed=1), copy, progress=False)
+
+
+def test_batches(built):
+    out, _ = built
+    d = data.load(out, "train")
+    fams = set(d["family"])
+    assert fams <= set(CFG.split.train) and len(fams) >= 2
+    it = data.batches(d, jax.random.key(0), 4, disk_radius=1.5)
+    b = next(it)
+    assert b["map"].shape == (4, 32, 32, 1) and b["state"].shape == (4, 32, 32, 2)
+    assert b["heuristic"].shape == (4, 32, 32, 1)
+    for v in b.values():
+        assert v.dtype == np.float32 and v.min() >= 0 and v.max() <= 1
+    assert (b["state"].reshape(4, -1, 2).sum(1) > 0).all()  # every disk drawn
+    # Starts and goals are free cell centres: a half-cell disk is their cell, never on the map.
+    b0 = next(data.batches(d, jax.random.key(0), 4, disk_radius=0.5))
+    assert (b0["state"].reshape(4, -1, 2).sum(1) == 1).all()
+    assert not (b0["state"] * b0["map"]).any()
+    again = next(data.batches(d, jax.random.key(0), 4, disk_radius=1.5))
+    other = next(data.batches(d, jax.random.key(1), 4, disk_radius=1.5))
+    np.testing.assert_array_equal(b["heuristic"], again["heuristic"])
+    assert not np.array_equal(b["heuristic"], other["heuristic"])
+    only = data.load(out, "test", families=("forest",))
+    assert set(only["family"]) == {"forest"}
+    with pytest.raises(ValueError, match="exceeds"):
+        next(data.batches(only, jax.random.key(0), 10_000))
+
+
+def test_state_images_are_disks():
+    img = data.state_images(np.array([[4.5, 2.5]]), np.array([[10.0, 10.0]]), 16, 1.0)
+    assert img.shape == (1, 16, 16, 2)
+    assert img[0, 2, 4, 0] == 1 and img[0, 2, 6, 0] == 0 and img[0, 2, 4, 1] == 0
+    assert img[0, ..., 1].sum() == 4  # the 4 centres within 1 cell of a grid vertex
