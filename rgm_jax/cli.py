@@ -96,13 +96,19 @@ def cmd_bench_planner(a: argparse.Namespace) -> int:
 
 def cmd_data_build(a: argparse.Namespace) -> int:
     import dataclasses
+    import time
 
     from rgm_jax import data
+    from rgm_jax.io_utils import write_json_atomic
 
     cfg = data.PRESETS[a.preset]
     if a.seed is not None:
         cfg = dataclasses.replace(cfg, seed=a.seed)
+    t0 = time.perf_counter()
     man = data.build(cfg, a.out)
+    # Beside the manifest, not in it: a resumed build takes another time for the same data.
+    write_json_atomic(Path(a.out) / "build_time.json",
+                      dict(wall_s=time.perf_counter() - t0, preset=cfg.name))
     kept = sum(c["kept"] for f in man["counts"].values() for c in f.values())
     dropped = sum(c["dropped"] for f in man["counts"].values() for c in f.values())
     print(f"dataset {cfg.name}: {kept} problems in {len(man['shards'])} shards "

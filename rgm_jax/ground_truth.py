@@ -35,6 +35,7 @@ class GroundTruthConfig:
     line_width: float = 1.0
     min_success: float = 0.9
     eps: float = 0.1
+    max_path: int = 512  # path points kept per run; a longer path counts as a failed run
 
     def __post_init__(self):
         if self.method not in ("rrt50", "corridor"):
@@ -47,7 +48,8 @@ class GroundTruthConfig:
     def planner(self, H: int, W: int) -> PlannerConfig:
         return PlannerConfig(algorithm="rrt", iterations=self.iterations,
                              max_nodes=self.iterations + 1, step=self.step_frac * max(H, W),
-                             stop_at_first=True, record_every=100)
+                             stop_at_first=True, record_every=100, keep_tree=False,
+                             max_path=self.max_path)
 
 
 def _paint_paths(occ_HxW, paths, line_width: float) -> np.ndarray:
@@ -84,13 +86,14 @@ def rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig = GroundTr
     P, H, W = occ.shape
     keys = jax.random.split(key, (cfg.runs, P))
     res = jax.device_get(plan_batch(occ, start_Px2, goal_Px2, None, keys, cfg.planner(H, W)))
-    rate = res.success.mean(axis=0)
+    ok = res.success & (res.path_len <= cfg.max_path)
+    rate = ok.mean(axis=0)
     masks = np.zeros((P, H, W), bool)
     for b in range(P):
         if rate[b] < cfg.min_success:
             continue
         paths = [res.path[s, b, : res.path_len[s, b]].astype(np.float64)
-                 for s in range(cfg.runs) if res.success[s, b]]
+                 for s in range(cfg.runs) if ok[s, b]]
         masks[b] = _paint_paths(occ[b], paths, cfg.line_width)
     return masks, rate
 

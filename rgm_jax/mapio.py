@@ -7,6 +7,9 @@
 - ``.npz``: the first array, or ``key``; same rule as ``.npy``.
 - MovingAI ``.map``: ``type octile`` / ``height`` / ``width`` / ``map`` then rows of
   ``.`` ``G`` ``S`` (free) and ``@`` ``O`` ``T`` ``W`` (blocked).
+- MPD ``.npz`` (the Neural A* Motion Planning Dataset, ``load_mpd``): many maps per file,
+  ``arr_0`` / ``arr_4`` / ``arr_8`` = train / validation / test maps ``[n, 32, 32]`` with
+  **1 = free**, 0 = obstacle; ``arr_1`` / ``arr_5`` / ``arr_9`` their one-hot goal cells.
 """
 
 from __future__ import annotations
@@ -142,3 +145,83 @@ def save_map(path, occ: np.ndarray) -> None:
         save_movingai(path, occ)
     else:
         save_png(path, occ)
+
+
+# ---------------------------------------------------------------------------------------------
+# MPD (Motion Planning Dataset, Neural A*): several instances per .npz, 1 = free there
+# ---------------------------------------------------------------------------------------------
+
+MPD_SPLITS = {"train": 0, "validation": 4, "test": 8}  # index of the split's map array
+
+
+def _mpd_array(path, split: str, offset: int) -> np.ndarray:
+    """Array ``arr_{MPD_SPLITS[split] + offset}`` of the MPD file (0 = maps, 1 = goals)."""
+    if split not in MPD_SPLITS:
+        raise ValueError(f"split must be one of {sorted(MPD_SPLITS)}, got {split!r}")
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{path}: no such MPD file")
+    name = f"arr_{MPD_SPLITS[split] + offset}"
+    try:
+        z = np.load(p, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):  # a bare .npy array: one map, not MPD
+            raise MapFormatError(f"{path}: not an MPD file: a single array, not an .npz archive")
+        with z:
+            if name not in z:
+                raise MapFormatError(f"{path}: not an MPD file: no array {name!r} for the "
+                                     f"{split} split (has {sorted(z.keys())[:12]})")
+            return z[name]
+    except (OSError, ValueError) as e:
+        if isinstance(e, MapFormatError):
+            raise
+        raise MapFormatError(f"{path}: not a readable .npz archive ({e})") from e
+
+
+def load_mpd(path, split: str = "test") -> np.ndarray:
+    """The maps of one split of an MPD ``.npz``: bool ``[n, H, W]`` (32 x 32 in the published
+    files), True = obstacle (MPD stores 1 = free, 0 = obstacle). ``split`` is ``"train"``,
+    ``"validation"`` or ``"test"``. Raises MapFormatError naming the file for a missing array,
+    a wrong shape, values other than 0/1, or a map with no free cell."""
+    a = _mpd_array(path, split, 0)
+    if a.ndim != 3 or 0 in a.shape:
+        raise MapFormatError(f"{path}: MPD {split} maps must have shape (n, H, W), got {a.shape}")
+    if not np.issubdtype(a.dtype, np.number) and a.dtype != np.bool_:
+        raise MapFormatError(f"{path}: MPD {split} maps have dtype {a.dtype}, expected 0/1 numbers")
+    vals = np.unique(a)
+    if not np.isin(vals, (0, 1)).all():
+        raise MapFormatError(f"{path}: MPD {split} maps must hold 0 (obstacle) and 1 (free) only, "
+                             f"found {vals[:6].tolist()}{'...' if len(vals) > 6 else ''}")
+    occ = a == 0
+    full = occ.reshape(occ.shape[0], -1).all(axis=1)
+    if full.any():
+        raise MapFormatError(f"{path}: MPD {split} map {int(np.argmax(full))} has no free cell")
+    return occ
+
+
+def load_mpd_goals(path, split: str = "test") -> np.ndarray:
+    """The goal of every instance of one split of an MPD ``.npz``: float64 ``[n, 2]``, the
+    centre ``(x, y) = (c + 0.5, r + 0.5)`` of the one-hot goal cell. Raises MapFormatError
+    naming the file if the one-hot array is missing, has the wrong shape, does not match the
+    maps in number and size, is not exactly one-hot, or puts a goal on an obstacle."""
+    occ = load_mpd(path, split)
+    a = _mpd_array(path, split, 1)
+    n, H, W = occ.shape
+    if a.shape not in ((n, 1, H, W), (n, H, W)):
+        raise MapFormatError(f"{path}: MPD {split} goals must have shape ({n}, 1, {H}, {W}) to "
+                             f"match the maps, got {a.shape}")
+    flat = a.reshape(n, H * W)
+    if not np.issubdtype(flat.dtype, np.number) or not np.isin(np.unique(flat), (0, 1)).all():
+        raise MapFormatError(f"{path}: MPD {split} goals must be one-hot 0/1 maps")
+    count = flat.sum(axis=1)
+    if not (count == 1).all():
+        i = int(np.argmax(count != 1))
+        raise MapFormatError(f"{path}: MPD {split} goal map {i} marks {int(count[i])} cells, "
+                             "expected exactly one")
+    idx = flat.argmax(axis=1)
+    r, c = idx // W, idx % W
+    blocked = occ[np.arange(n), r, c]
+    if blocked.any():
+        i = int(np.argmax(blocked))
+        raise MapFormatError(f"{path}: MPD {split} goal {i} (row {r[i]}, column {c[i]}) lies "
+                             "on an obstacle")
+    return np.stack([c + 0.5, r + 0.5], axis=1).astype(np.float64)

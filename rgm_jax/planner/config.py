@@ -46,6 +46,11 @@ class PlannerConfig:
     # problem-iteration in one vmap, 12 in chunks of 32, 9-12 in chunks of 2-8 (2 cores).
     # None: 8 on a CPU, the whole batch on an accelerator (its lanes want width).
     chunk: int | None = None
+    # What comes back: the final tree (N x 7 numbers a run) and a path buffer of max_path
+    # points (None: max_nodes + 1, never cut). 50 ground-truth runs x 256 problems of 20 k
+    # nodes would be 7 GB of trees.
+    keep_tree: bool = True
+    max_path: int | None = None
 
     def __post_init__(self):
         def bad(field, why):
@@ -55,8 +60,10 @@ class PlannerConfig:
             bad("algorithm", f"must be one of {ALGORITHMS}")
         if self.neighbors not in ("radius", "knn"):
             bad("neighbors", "must be 'radius' or 'knn'")
-        if self.chunk is not None and (not isinstance(self.chunk, int) or self.chunk < 1):
-            bad("chunk", "must be None or a positive int")
+        for f, least in (("chunk", 1), ("max_path", 2)):
+            v = getattr(self, f)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < least):
+                bad(f, f"must be None or an int >= {least}")
         for f in ("iterations", "max_nodes", "record_every", "k_near", "informed_tries"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:

@@ -28,8 +28,8 @@ class PlanResult:
 
     success: jax.Array  # [] bool, a path start -> goal was found
     cost: jax.Array  # [] f32, best path length (inf without a path)
-    path: jax.Array  # [N + 1, 2] f32, the best path, padded with the goal
-    path_len: jax.Array  # [] i32, points in ``path`` (0 without a path)
+    path: jax.Array  # [P, 2] f32, the best path, padded with the goal (P = max_path or N + 1)
+    path_len: jax.Array  # [] i32, points on the path (0 without one; > P: ``path`` is cut)
     first_iter: jax.Array  # [] i32, iterations done when the first path appeared (-1: never)
     first_cost: jax.Array  # [] f32, cost of the first path (inf: never)
     cost_curve: jax.Array  # [iterations // record_every] f32, best cost after each record
@@ -38,7 +38,7 @@ class PlanResult:
     nodes: jax.Array  # [] i32, tree nodes used
     n_checks: jax.Array  # [] i32, segment collision checks made
     n_truncated: jax.Array  # [] i32, iterations whose near ball held more than k_near nodes
-    tree: Tree
+    tree: Tree | None  # the final tree (None unless config.keep_tree)
 
 
 @struct.dataclass
@@ -313,7 +313,7 @@ def plan_one(
     else:
         state, curve = jax.lax.scan(record, state, jnp.arange(n_rec))
     found = jnp.isfinite(state.best_cost)
-    path, path_len = extract_path(state.tree, state.best_node, goal, found)
+    path, path_len = extract_path(state.tree, state.best_node, goal, found, cfg.max_path)
     return PlanResult(
         success=found,
         cost=state.best_cost,
@@ -327,5 +327,5 @@ def plan_one(
         nodes=state.tree.n,
         n_checks=state.n_checks,
         n_truncated=state.n_truncated,
-        tree=state.tree,
+        tree=state.tree if cfg.keep_tree else None,
     )

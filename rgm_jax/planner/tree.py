@@ -131,13 +131,16 @@ def relax_subtrees(parent_N: jax.Array, edge_N: jax.Array, cost_N: jax.Array,
 relax_subtrees.def_vmap(_flat_vmap_rule(_relax_subtrees, 4))
 
 
-def extract_path(tree: Tree, node: jax.Array, goal_2: jax.Array, found: jax.Array):
-    """The path root -> node -> goal as a padded ``[N + 1, 2]`` array and its length.
+def extract_path(tree: Tree, node: jax.Array, goal_2: jax.Array, found: jax.Array,
+                 max_points: int | None = None):
+    """The path root -> node -> goal as a padded ``[P, 2]`` array and its length L.
 
-    Padding repeats the last point (the goal), so a padded path still draws correctly. When
-    ``found`` is False the length is 0.
+    ``P = max_points`` (default N + 1, always enough). A path longer than P keeps its first
+    P points and still reports its true L, so ``L > P`` says it was cut. Padding repeats the
+    goal, so a padded path still draws correctly. When ``found`` is False, L is 0.
     """
     N = tree.x.shape[0]
+    P = N + 1 if max_points is None else max_points
 
     def up(i, _):
         return tree.parent[i], i
@@ -145,7 +148,7 @@ def extract_path(tree: Tree, node: jax.Array, goal_2: jax.Array, found: jax.Arra
     _, chain = jax.lax.scan(up, node, None, length=N)  # node, parent(node), ..., root, root...
     depth = jnp.argmax(chain == 0)  # index of the root in the chain
     L = depth + 2  # nodes root..node plus the goal
-    k = jnp.arange(N + 1)
+    k = jnp.arange(P)
     src = jnp.clip(depth - k, 0, N - 1)
     pts = jnp.stack([tree.x[chain[src]], tree.y[chain[src]]], axis=-1)
     pts = jnp.where((k < L - 1)[:, None], pts, goal_2[None, :].astype(jnp.float32))
