@@ -84,7 +84,7 @@ PRESETS = {
         "paper",
         _parts((200, 83, 112), (20, 50, 20), 20, 10),
         plan_res=201,
-        gt=GroundTruthConfig(iterations=20000),
+        gt=GroundTruthConfig(iterations=30000),
     ),
 }
 
@@ -155,6 +155,7 @@ def _write_npz_atomic(path: Path, arrays: dict) -> str:
             f.flush()
             os.fsync(f.fileno())
         digest = sha256(Path(tmp))
+        os.chmod(tmp, 0o644)  # mkstemp makes it private
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

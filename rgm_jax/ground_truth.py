@@ -30,7 +30,7 @@ class GroundTruthConfig:
 
     method: Literal["rrt50", "corridor"] = "rrt50"
     runs: int = 50
-    iterations: int = 4000
+    iterations: int = 10000  # mazes at 64 x 64: 4000 left 2 of 4 problems below 50 % solved
     step_frac: float = 3 / 64
     line_width: float = 1.0
     min_success: float = 0.9
@@ -85,7 +85,14 @@ def rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig = GroundTr
     occ = np.asarray(occ_PxHxW, bool)
     P, H, W = occ.shape
     keys = jax.random.split(key, (cfg.runs, P))
-    res = jax.device_get(plan_batch(occ, start_Px2, goal_Px2, None, keys, cfg.planner(H, W)))
+    # Pad to a multiple of 64 problems (repeating the last) so shards of different sizes
+    # share one compiled planner; the padding's results are cut off below.
+    Q = -(-P // 64) * 64
+    pad = np.r_[np.arange(P), np.full(Q - P, P - 1)]
+    keys = jax.numpy.concatenate([keys, keys[:, pad[P:]]], axis=1)
+    res = jax.device_get(plan_batch(occ[pad], np.asarray(start_Px2)[pad],
+                                    np.asarray(goal_Px2)[pad], None, keys, cfg.planner(H, W)))
+    res = jax.tree.map(lambda x: x[:, :P], res)
     ok = res.success & (res.path_len <= cfg.max_path)
     rate = ok.mean(axis=0)
     masks = np.zeros((P, H, W), bool)

@@ -14,9 +14,12 @@ CFG = data.PRESETS["tiny"]
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
+    from rgm_jax.cli import main
+
     out = tmp_path_factory.mktemp("tiny")
-    man = data.build(CFG, out, progress=False)
-    return out, man
+    assert main(["data", "build", "--preset", "tiny", "--out", str(out)]) == 0
+    assert json.loads((out / "build_time.json").read_text())["wall_s"] > 0
+    return out, json.loads((out / "manifest.json").read_text())
 
 
 def _files(out):
@@ -27,8 +30,8 @@ def test_manifest_describes_the_shards(built):
     out, man = built
     assert man["complete"] and man["ground_truth"] == "rrt50" and man["seed"] == CFG.seed
     assert man["resolution"] == {"plan": 32, "model": 32}
-    assert man == json.loads((out / "manifest.json").read_text())
     assert {s["file"] for s in man["shards"]} == set(_files(out))
+    assert man["config"] == CFG.to_json()
     for s in man["shards"]:
         assert data.sha256(out / s["file"]) == s["sha256"]
         assert s["kept"] + s["dropped"] == s["problems"] == len(s["dropped_quality"]) + s["kept"]
