@@ -61,7 +61,7 @@ def _sharded_core(cfg: PlannerConfig, n_dev: int, seeded: bool, has_heur: bool):
     def f(occ, s, g, h, k, o):
         return _core(occ, s, g, h, k, o, cfg)
 
-    # check_vma=False: the loop carries start replicated and become per-device; nothing here
+    # check_vma=False: the loop carries begin replicated and become per-device; nothing here
     # communicates, so the varying-axis check has nothing to protect.
     return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=kspec,
                                  check_vma=False))
