@@ -1,0 +1,62 @@
+"""The paper's losses, in log space from logits (D = sigmoid(logit)).
+
+With l_i the discriminators' logits on the generator's output h_i (i = 1..T) and
+w_i = (i - 1)^2 / T^2 (so w_1 = 0: the first step is free to explore):
+
+- generator, the paper's (saturating, minimax) form, minimised:
+  L(G) = sum_i w_i E[log(1 - D1(h_i|m)) + log(1 - D2(h_i|q))];
+  the non-saturating option: L(G) = sum_i w_i E[-log D1(h_i|m) - log D2(h_i|q)];
+- each discriminator, minimised (the paper maximises the negation; one-sided label
+  smoothing: the real target is ``real_target``, 0.9 in the paper, the fake target stays 0):
+  L(D) = BCE(D(real), real_target) + (1/T) sum_i BCE(D(h_i), 0);
+- option (off in the paper): a supervised pixel BCE of every h_i against the ground truth,
+  averaged over the T steps and the pixels, times ``pixel_weight``.
+
+E[.] is the mean over the batch. ``log(1 - sigmoid(l)) = log_sigmoid(-l)``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+
+def step_weights(T: int) -> jax.Array:
+    """w_i = (i - 1)^2 / T^2 for i = 1..T."""
+    i = jnp.arange(1, T + 1, dtype=jnp.float32)
+    return (i - 1.0) ** 2 / T**2
+
+
+def bce(logits, target):
+    """Mean binary cross-entropy of ``sigmoid(logits)`` against ``target`` (scalar or array)."""
+    target = jnp.broadcast_to(jnp.asarray(target, logits.dtype), logits.shape)
+    return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, target))
+
+
+def generator_adv_loss(fake1_TxB, fake2_TxB, saturating: bool = True):
+    """The generator's adversarial loss from D1's and D2's logits on h_1..h_T, each [T, B]."""
+    T = fake1_TxB.shape[0]
+    if saturating:  # log(1 - D)
+        per_step = jax.nn.log_sigmoid(-fake1_TxB) + jax.nn.log_sigmoid(-fake2_TxB)
+    else:  # -log D
+        per_step = -jax.nn.log_sigmoid(fake1_TxB) - jax.nn.log_sigmoid(fake2_TxB)
+    return jnp.sum(step_weights(T) * per_step.mean(axis=1))
+
+
+def discriminator_loss(real_B, fake_TxB, real_target=0.9):
+    """BCE(D(real), real_target) + (1/T) sum_i BCE(D(h_i), 0), from logits."""
+    T = fake_TxB.shape[0]
+    fake = sum(bce(fake_TxB[i], 0.0) for i in range(T)) / T
+    return bce(real_B, real_target) + fake
+
+
+def pixel_loss(logits_TxBxHxWx1, target_BxHxWx1):
+    """Mean over steps and pixels of BCE(h_i, ground truth), from the generator's logits."""
+    tgt = jnp.broadcast_to(target_BxHxWx1[None], logits_TxBxHxWx1.shape)
+    return jnp.mean(optax.sigmoid_binary_cross_entropy(logits_TxBxHxWx1, tgt))
+
+
+def clip_params(params, bound):
+    """Weight clipping (WGAN): every leaf clamped to [-bound, bound]."""
+    return jax.tree.map(lambda p: jnp.clip(p, -bound, bound), params)

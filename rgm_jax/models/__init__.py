@@ -1,0 +1,21 @@
+"""RGM networks in Flax linen: the recurrent generator and the two conditional discriminators.
+
+Linen keeps parameters and BatchNorm statistics as explicit pytrees handed to ``apply``, so a
+train step is a pure function that ``jax.jit`` compiles once and ``jax.vmap`` maps over
+hyperparameter settings directly.
+"""
+
+from rgm_jax.models.discriminator import CBLR, Discriminator, GroupBatchNorm, SelfAttention
+from rgm_jax.models.generator import CBR, ConvGRU, Generator, HorizontalStep, sample_noise
+
+__all__ = [
+    "CBLR",
+    "CBR",
+    "ConvGRU",
+    "Discriminator",
+    "Generator",
+    "GroupBatchNorm",
+    "HorizontalStep",
+    "SelfAttention",
+    "sample_noise",
+]

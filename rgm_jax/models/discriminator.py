@@ -1,0 +1,128 @@
+"""The RGM discriminators: D1(h | m) (safety) and D2(h | q) (connectivity). Flax linen, like
+the generator (explicit param / batch_stats pytrees, see ``generator.py``).
+
+Both share one architecture, ``Discriminator``: the heuristic h and the condition c (the map m
+for D1, the state q for D2) each pass their own branch of conv-BatchNorm-LeakyReLU (CBLR)
+modules (``branch_widths``, each stride 2) and a SAGAN self-attention module; the two are
+concatenated and pass more stride-2 CBLR modules (``trunk_widths``), a second self-attention,
+and a final conv over the whole remaining window (4 x 4 x 512 at the paper's size) to one
+logit per sample. ``sigmoid(logit)`` is the score D in (0, 1); the losses work on logits.
+
+Where the attention sits: the paper puts one attention right after the first CBLR of each
+branch, at 32 x 32 (1024 positions), where it dominated a PyTorch implementation's time. Here
+each branch downsamples ``len(branch_widths)`` times first (2 by default: attention at 16 x 16,
+256 positions, 16x fewer pairs).
+
+One call for the real batch and all T generated outputs: ``__call__(h, c, groups=G)`` takes
+inputs stacked along the batch axis as G equal groups ([real; h_1; ...; h_T], so G = T + 1)
+and ``GroupBatchNorm`` normalises every group with its own batch statistics. The forward
+pass therefore equals G separate calls (what a PyTorch loop of D(real), D(h_i) does), while
+XLA sees one batch of (T + 1) B samples. Running statistics are updated with the mean of the
+group statistics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+
+class GroupBatchNorm(nn.Module):
+    """BatchNorm over x [G*B, ..., C] whose batch statistics are taken per group of B samples.
+
+    Train mode: normalise each group with its own mean/variance (over B and the spatial axes)
+    and update ``batch_stats`` (mean, var of shape [C]) with the groups' average. Eval mode:
+    use the running averages."""
+
+    groups: int = 1
+    momentum: float = 0.9
+    epsilon: float = 1e-5
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        C = x.shape[-1]
+        ra_mean = self.variable("batch_stats", "mean", lambda: jnp.zeros((C,), jnp.float32))
+        ra_var = self.variable("batch_stats", "var", lambda: jnp.ones((C,), jnp.float32))
+        scale = self.param("scale", nn.initializers.ones, (C,))
+        bias = self.param("bias", nn.initializers.zeros, (C,))
+        if train:
+            G = self.groups
+            xg = x.reshape((G, x.shape[0] // G) + x.shape[1:])
+            axes = tuple(range(1, xg.ndim - 1))
+            mean = xg.mean(axis=axes, keepdims=True)
+            var = jnp.mean(jnp.square(xg - mean), axis=axes, keepdims=True)
+            y = ((xg - mean) * jax_rsqrt(var + self.epsilon)).reshape(x.shape)
+            if not self.is_initializing():
+                m = self.momentum
+                ra_mean.value = m * ra_mean.value + (1 - m) * mean.reshape(G, C).mean(0)
+                ra_var.value = m * ra_var.value + (1 - m) * var.reshape(G, C).mean(0)
+        else:
+            y = (x - ra_mean.value) * jax_rsqrt(ra_var.value + self.epsilon)
+        return y * scale + bias
+
+
+def jax_rsqrt(x):
+    return 1.0 / jnp.sqrt(x)
+
+
+class CBLR(nn.Module):
+    """conv (4x4, stride 2 by default) -> GroupBatchNorm -> LeakyReLU(0.2)."""
+
+    features: int
+    stride: int = 2
+    groups: int = 1
+    bn_momentum: float = 0.9
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        k = 4 if self.stride == 2 else 3
+        x = nn.Conv(
+            self.features, (k, k), strides=(self.stride,) * 2, padding="SAME", use_bias=False
+        )(x)
+        x = GroupBatchNorm(self.groups, self.bn_momentum)(x, train)
+        return nn.leaky_relu(x, 0.2)
+
+
+class SelfAttention(nn.Module):
+    """SAGAN self-attention: x + gamma * o(softmax(f(x)^T g(x)) v(x)), gamma initialised 0."""
+
+    @nn.compact
+    def __call__(self, x):
+        N, H, W, C = x.shape
+        ck = max(C // 8, 1)
+        f = nn.Conv(ck, (1, 1), name="query")(x).reshape(N, H * W, ck)
+        g = nn.Conv(ck, (1, 1), name="key")(x).reshape(N, H * W, ck)
+        v = nn.Conv(C, (1, 1), name="value")(x).reshape(N, H * W, C)
+        attn = nn.softmax(jnp.einsum("nqc,nkc->nqk", f, g), axis=-1)
+        o = jnp.einsum("nqk,nkc->nqc", attn, v).reshape(N, H, W, C)
+        o = nn.Conv(C, (1, 1), name="out")(o)
+        gamma = self.param("gamma", nn.initializers.zeros, ())
+        return x + gamma * o
+
+
+class Discriminator(nn.Module):
+    """``__call__(h [N,s,s,1], cond [N,s,s,c], groups=1, train=True)`` -> logits [N]."""
+
+    branch_widths: Sequence[int] = (8, 16)
+    trunk_widths: Sequence[int] = (16, 32)
+    bn_momentum: float = 0.9
+
+    @nn.compact
+    def __call__(self, h, cond, groups: int = 1, train: bool = True):
+        assert h.shape[0] % groups == 0, (h.shape, groups)
+        kw = dict(groups=groups, bn_momentum=self.bn_momentum)
+
+        def branch(x, name):
+            for j, w in enumerate(self.branch_widths):
+                x = CBLR(w, name=f"{name}_cblr{j}", **kw)(x, train)
+            return SelfAttention(name=f"{name}_attn")(x)
+
+        x = jnp.concatenate([branch(h, "h"), branch(cond.astype(h.dtype), "c")], axis=-1)
+        for j, w in enumerate(self.trunk_widths):
+            x = CBLR(w, name=f"trunk_cblr{j}", **kw)(x, train)
+        x = SelfAttention(name="trunk_attn")(x)
+        H, W = x.shape[1:3]
+        logit = nn.Conv(1, (H, W), padding="VALID", name="logit")(x)
+        return logit.reshape(h.shape[0])

@@ -1,0 +1,192 @@
+"""The RGM generator: encoder, ConvGRU 1, residual blocks, ConvGRU 2, decoder, over T steps.
+
+Written in Flax **linen**: a model is a stateless description; its parameters and BatchNorm
+statistics are explicit pytrees (``{"params": ..., "batch_stats": ...}``) passed to
+``Generator.apply``. That makes a train step a pure function of arrays, which ``jax.jit``
+compiles once and ``jax.vmap`` maps over a batch of hyperparameter settings directly.
+
+One *horizontal pass* G_h (the paper's term) is ``HorizontalStep``:
+
+- encoder: the state q [B,s,s,2], the map m [B,s,s,1] and the step input x [B,s,s,1] (the noise
+  z at step 1, the previous output h_{i-1} after) each pass a conv-BatchNorm-ReLU (CBR); the
+  three are concatenated and pass three more CBRs with strides 2, 2, 1, to (s/4, s/4, C);
+- GRU 1: a convolutional GRU whose gates are 3x3 convs (stride 1, SAME padding = the paper's
+  padding 1) and whose candidate activation is a CBR instead of tanh; its hidden state carries
+  from step to step;
+- ``n_res`` residual blocks (conv-BN-ReLU-conv-BN + skip, ReLU);
+- GRU 2, same kind, its own carried hidden state;
+- decoder: two (nearest-neighbour x2 resize + 3x3 CBR) stages back to s x s, then a 3x3 conv to
+  one channel: the logit; the heuristic is its sigmoid, in [0, 1]. (Resize + conv instead of a
+  stride-2 transposed conv: on XLA:CPU the transposed conv's gradient costs ~20x its forward.)
+
+``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): all weights are shared across
+steps (``variable_broadcast="params"``); the scan carry holds the two GRU hidden states and the
+previous output. BatchNorm statistics are threaded through the scan as a carried variable
+collection (``variable_carry="batch_stats"``): in train mode (``apply(..., mutable=
+["batch_stats"])``) every step normalises with its own batch statistics and updates the running
+averages in sequence, exactly as T successive calls of one PyTorch module would; in eval mode
+the running averages are read and left unchanged. ``unroll`` is the scan's unroll factor (on
+XLA:CPU the gradient of a rolled scan of convolutions is ~17x slower than unrolled, so the
+presets unroll fully).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+class CBR(nn.Module):
+    """conv -> BatchNorm -> ReLU (``relu=False`` leaves the activation out)."""
+
+    features: int
+    kernel: int = 3
+    stride: int = 1
+    relu: bool = True
+    bn_momentum: float = 0.9
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        x = nn.Conv(
+            self.features,
+            (self.kernel, self.kernel),
+            strides=(self.stride, self.stride),
+            padding="SAME",
+            use_bias=False,
+        )(x)
+        x = nn.BatchNorm(use_running_average=not train, momentum=self.bn_momentum)(x)
+        return nn.relu(x) if self.relu else x
+
+
+class ConvGRU(nn.Module):
+    """Convolutional GRU: gates z, r = sigmoid(3x3 conv [x, h]); candidate = CBR([x, r * h]);
+    h' = (1 - z) * h + z * candidate. Returns h' (also the block's output)."""
+
+    features: int
+    bn_momentum: float = 0.9
+
+    @nn.compact
+    def __call__(self, x, h, train: bool):
+        gates = nn.Conv(2 * self.features, (3, 3), padding="SAME", name="gates")(
+            jnp.concatenate([x, h], axis=-1)
+        )
+        z, r = jnp.split(nn.sigmoid(gates), 2, axis=-1)
+        cand = CBR(self.features, bn_momentum=self.bn_momentum, name="candidate")(
+            jnp.concatenate([x, r * h], axis=-1), train
+        )
+        return (1.0 - z) * h + z * cand
+
+
+class ResBlock(nn.Module):
+    features: int
+    bn_momentum: float = 0.9
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        y = CBR(self.features, bn_momentum=self.bn_momentum)(x, train)
+        y = CBR(self.features, relu=False, bn_momentum=self.bn_momentum)(y, train)
+        return nn.relu(x + y)
+
+
+def _upsample2(x):
+    B, H, W, C = x.shape
+    return jax.image.resize(x, (B, 2 * H, 2 * W, C), method="nearest")
+
+
+class HorizontalStep(nn.Module):
+    """One horizontal pass G_h as a scan body: carry (g1, g2, x) -> carry', (h, logit)."""
+
+    in_width: int
+    enc_widths: Sequence[int]
+    n_res: int
+    dec_widths: Sequence[int]
+    bn_momentum: float
+    train: bool
+
+    @nn.compact
+    def __call__(self, carry, state_q, map_m):
+        g1, g2, x = carry
+        kw = dict(bn_momentum=self.bn_momentum)
+        t = self.train
+        f = jnp.concatenate(
+            [
+                CBR(self.in_width, name="enc_q", **kw)(state_q, t),
+                CBR(self.in_width, name="enc_m", **kw)(map_m, t),
+                CBR(self.in_width, name="enc_z", **kw)(x, t),
+            ],
+            axis=-1,
+        )
+        for j, (w, s) in enumerate(zip(self.enc_widths, (2, 2, 1), strict=True)):
+            f = CBR(w, stride=s, name=f"enc_{j}", **kw)(f, t)
+        g1 = ConvGRU(self.enc_widths[-1], name="gru1", **kw)(f, g1, t)
+        y = g1
+        for j in range(self.n_res):
+            y = ResBlock(self.enc_widths[-1], name=f"res_{j}", **kw)(y, t)
+        g2 = ConvGRU(self.enc_widths[-1], name="gru2", **kw)(y, g2, t)
+        y = g2
+        for j, w in enumerate(self.dec_widths):
+            y = CBR(w, name=f"dec_{j}", **kw)(_upsample2(y), t)
+        logit = nn.Conv(1, (3, 3), padding="SAME", name="out")(y)
+        h = nn.sigmoid(logit)
+        return (g1, g2, h), (h, logit)
+
+
+class Generator(nn.Module):
+    """G(z | m, q): T recurrent horizontal passes.
+
+    ``__call__(state_q [B,s,s,2], map_m [B,s,s,1], z [B,s,s,1], train)`` returns
+    ``(h, logits)``, both ``[T, B, s, s, 1]`` (channels last, like the dataset's heuristic);
+    ``h = sigmoid(logits)`` in [0, 1]. Step 1 reads z, step i > 1 reads h_{i-1}.
+    """
+
+    in_width: int = 8
+    enc_widths: Sequence[int] = (8, 8, 8)
+    n_res: int = 1
+    dec_widths: Sequence[int] = (8, 8)
+    T: int = 2
+    unroll: int = 1
+    bn_momentum: float = 0.9
+
+    @nn.compact
+    def __call__(self, state_q, map_m, z, train: bool = True):
+        assert len(self.enc_widths) == 3 and len(self.dec_widths) == 2
+        B, H, W, _ = map_m.shape
+        assert H % 4 == 0 and W % 4 == 0, "the encoder downsamples by 4"
+        C = self.enc_widths[-1]
+        hid = jnp.zeros((B, H // 4, W // 4, C), map_m.dtype)
+        # The statistics are a scan carry only where they change: in a train-mode apply with
+        # ``mutable=["batch_stats"]``. At init (a carry cannot create them; BatchNorm leaves
+        # them alone at init) and in eval mode (read-only) they are broadcast like the params.
+        carry_stats = self.is_mutable_collection("batch_stats") and not self.is_initializing()
+        Step = nn.scan(
+            HorizontalStep,
+            variable_broadcast="params" if carry_stats else ["params", "batch_stats"],
+            variable_carry="batch_stats" if carry_stats else False,
+            split_rngs={"params": False},
+            in_axes=(nn.broadcast, nn.broadcast),
+            length=self.T,
+            unroll=self.unroll,
+        )
+        step = Step(
+            self.in_width,
+            tuple(self.enc_widths),
+            self.n_res,
+            tuple(self.dec_widths),
+            self.bn_momentum,
+            train,
+            name="step",
+        )
+        _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m)
+        return h, logits
+
+
+def sample_noise(key, shape, kind: str = "uniform"):
+    """z ~ p_z of ``shape`` (e.g. [B, s, s, 1]): uniform on [0, 1) or standard normal."""
+    if kind == "uniform":
+        return jax.random.uniform(key, shape)
+    if kind == "normal":
+        return jax.random.normal(key, shape)
+    raise ValueError(f"noise kind {kind!r}: expected 'uniform' or 'normal'")

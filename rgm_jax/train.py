@@ -1,0 +1,350 @@
+"""Training the RGM: configs, the train state, and one pure, jit-compiled GAN train step.
+
+- ``ModelConfig`` (frozen dataclass; presets ``PRESETS["tiny" | "small" | "paper"]``): everything
+  that fixes a shape or a trace (sizes, widths, T, noise kind, loss form, scan unroll).
+- ``Hyper`` (``flax.struct.dataclass``, all leaves float32 arrays): what changes no shape
+  (learning rates of G, D1, D2; Adam's b1/b2; the real-label target of one-sided label
+  smoothing; the weight-clipping bound; the adversarial and pixel loss weights). A stacked
+  ``Hyper`` (``Hyper.stack``) with a stacked ``TrainState`` is a sweep: ``sweep_step`` is
+  ``jax.jit(jax.vmap(train_step, in_axes=(0, None)))``. Learning rates are applied as
+  ``-lr * scale_by_adam(grads)`` with the lr (and b1, b2) read from ``state.hyper`` inside the
+  step, so they can be vmapped; the Adam moments in the opt states do not depend on them.
+- ``TrainState`` (``flax.struct.dataclass``): G's params and batch_stats, D1's and D2's params
+  and batch_stats, three Adam states, the step count, the PRNG key, the hyperparameters, and
+  the ``ModelConfig`` as a static (non-pytree) field, so ``train_step(state, batch)`` needs no
+  other argument and a new config is a new compilation.
+- ``train_step(state, batch) -> (state, metrics)``: pure, no host callbacks; the key lives in
+  the state and is split inside (so a sweep member k reproduces a single run started from the
+  same key). ``train_step_jit`` is it jitted once with ``donate_argnums=0``.
+
+One step, alternating as in the usual PyTorch GAN loop:
+1. z ~ p_z; G runs T steps in train mode (its BatchNorm statistics update), kept as a VJP;
+2. D1 and D2 each take one call over [real; h_1; ...; h_T] (generated outputs detached, per-group
+   BatchNorm statistics, see ``models/discriminator.py``), one Adam step, then weight clipping;
+3. G's loss is computed against the *updated* discriminators (train-mode BN, their statistic
+   updates from this second pass discarded), the gradient flows back to h_i and the pixel loss's
+   logits and through the stored VJP of step 1 to G's params; one Adam step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from rgm_jax import losses
+from rgm_jax.models import Discriminator, Generator, sample_noise
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    name: str = "tiny"
+    size: int = 32  # model input s x s (the paper: 64)
+    in_width: int = 8  # each of the q, m, z input CBRs
+    enc_widths: tuple[int, ...] = (8, 8, 8)  # CBRs at strides 2, 2, 1 -> (s/4, s/4, C)
+    n_res: int = 1
+    dec_widths: tuple[int, ...] = (8, 8)  # (resize x2 + CBR) twice, then a conv to 1 channel
+    T: int = 2
+    unroll: int | None = None  # lax.scan unroll; None = fully unrolled (best on XLA:CPU)
+    noise: str = "uniform"  # p_z: "uniform" on [0, 1) or "normal"; shape [B, s, s, 1]
+    d_branch_widths: tuple[int, ...] = (8, 16)  # stride-2 CBLRs per branch, then attention
+    d_trunk_widths: tuple[int, ...] = (16, 32)  # stride-2 CBLRs after the concat, then attention
+    saturating: bool = True  # the paper's log(1 - D(G)); False: non-saturating -log D(G)
+    bn_momentum: float = 0.9  # running-average decay (PyTorch's momentum 0.1)
+
+    @property
+    def scan_unroll(self) -> int:
+        return self.T if self.unroll is None else self.unroll
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+PRESETS = {
+    # seconds on a CPU: the tests' preset (the dataset's tiny preset is 32 x 32)
+    "tiny": ModelConfig(),
+    # 64 x 64, narrower than the paper, meant for a laptop CPU
+    "small": ModelConfig(
+        name="small",
+        size=64,
+        in_width=16,
+        enc_widths=(32, 64, 64),
+        n_res=2,
+        dec_widths=(32, 16),
+        T=3,
+        d_branch_widths=(16, 32),
+        d_trunk_widths=(64, 128),
+    ),
+    # the paper's sizes: (16, 16, 256) after the encoder, six residual blocks, (4, 4, 512) in the
+    # discriminators. T is not given in the paper; 5 (the reference PyTorch implementation's).
+    # The input CBR width (32) and the decoder widths are not given either.
+    "paper": ModelConfig(
+        name="paper",
+        size=64,
+        in_width=32,
+        enc_widths=(64, 128, 256),
+        n_res=6,
+        dec_widths=(128, 64),
+        T=5,
+        d_branch_widths=(64, 128),
+        d_trunk_widths=(256, 512),
+    ),
+}
+
+
+@struct.dataclass
+class Hyper:
+    lr_g: float = 2e-4
+    lr_d1: float = 2e-4
+    lr_d2: float = 2e-4
+    b1: float = 0.5  # Adam (DCGAN's); the paper does not name its optimizer
+    b2: float = 0.999
+    eps: float = 1e-8  # Adam's epsilon
+    real_target: float = 0.9  # one-sided label smoothing (the paper: 0.9)
+    clip: float = 1.0  # D weight-clipping bound; the paper gives no value (WGAN used 0.01, which
+    # with BatchNorm scales clipped to 0.01 left a tiny D unable to tell real from fake)
+    adv_weight: float = 1.0
+    pixel_weight: float = 0.0  # supervised pixel BCE; off in the paper
+
+    def as_arrays(self) -> Hyper:
+        return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), self)
+
+    @staticmethod
+    def stack(hypers: Sequence[Hyper]) -> Hyper:
+        """K settings -> one Hyper whose leaves are [K] arrays (for ``init_sweep``)."""
+        return jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v, jnp.float32) for v in x]), *hypers)
+
+
+@struct.dataclass
+class TrainState:
+    g_params: dict
+    g_stats: dict
+    d1_params: dict
+    d1_stats: dict
+    d2_params: dict
+    d2_stats: dict
+    g_opt: optax.OptState
+    d1_opt: optax.OptState
+    d2_opt: optax.OptState
+    step: jax.Array
+    key: jax.Array
+    hyper: Hyper
+    config: ModelConfig = struct.field(pytree_node=False, default=PRESETS["tiny"])
+
+
+def generator(cfg: ModelConfig) -> Generator:
+    return Generator(
+        in_width=cfg.in_width,
+        enc_widths=tuple(cfg.enc_widths),
+        n_res=cfg.n_res,
+        dec_widths=tuple(cfg.dec_widths),
+        T=cfg.T,
+        unroll=cfg.scan_unroll,
+        bn_momentum=cfg.bn_momentum,
+    )
+
+
+def discriminator(cfg: ModelConfig) -> Discriminator:
+    return Discriminator(
+        branch_widths=tuple(cfg.d_branch_widths),
+        trunk_widths=tuple(cfg.d_trunk_widths),
+        bn_momentum=cfg.bn_momentum,
+    )
+
+
+def _adam(hp: Hyper) -> optax.GradientTransformation:
+    # lr is applied outside (``_apply``), so the state never holds it and it can be vmapped
+    return optax.scale_by_adam(b1=hp.b1, b2=hp.b2, eps=hp.eps)
+
+
+def param_count(tree) -> int:
+    return sum(int(x.size) for x in jax.tree.leaves(tree))
+
+
+def init_state(key: jax.Array, config: ModelConfig, hyper: Hyper | None = None) -> TrainState:
+    """Fresh params, statistics and optimizer states for ``config``; ``key`` seeds all of it.
+    Jitted (``config`` static): an eager Flax init dispatches op by op, ~10x slower here."""
+    return _init_state_jit(key, config, (hyper or Hyper()).as_arrays())
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _init_state_jit(key, config, hyper):
+    return _init_state(key, config, hyper)
+
+
+def _init_state(key: jax.Array, config: ModelConfig, hyper: Hyper) -> TrainState:
+    k_g, k_d1, k_d2, k_state = jax.random.split(key, 4)
+    s = config.size
+    m = jnp.zeros((2, s, s, 1))
+    q = jnp.zeros((2, s, s, 2))
+    h = jnp.zeros((2, s, s, 1))
+    gv = generator(config).init(k_g, q, m, h, train=False)
+    D = discriminator(config)
+    d1v = D.init(k_d1, h, m, train=False)
+    d2v = D.init(k_d2, h, q, train=False)
+    opt = _adam(hyper)
+    return TrainState(
+        g_params=gv["params"],
+        g_stats=gv["batch_stats"],
+        d1_params=d1v["params"],
+        d1_stats=d1v["batch_stats"],
+        d2_params=d2v["params"],
+        d2_stats=d2v["batch_stats"],
+        g_opt=opt.init(gv["params"]),
+        d1_opt=opt.init(d1v["params"]),
+        d2_opt=opt.init(d2v["params"]),
+        step=jnp.zeros((), jnp.int32),
+        key=k_state,
+        hyper=hyper,
+        config=config,
+    )
+
+
+def init_sweep(key: jax.Array, config: ModelConfig, hypers: Hyper) -> TrainState:
+    """A stacked state for a stacked ``hypers`` ([K] leaves): member k is exactly
+    ``init_state(jax.random.split(key, K)[k], config, hypers[k])`` (K calls of the one
+    compiled init, stacked: cheaper to compile than a vmapped init)."""
+    hypers = hypers.as_arrays()
+    K = jax.tree.leaves(hypers)[0].shape[0]
+    keys = jax.random.split(key, K)
+    members = [
+        init_state(keys[k], config, jax.tree.map(lambda x, k=k: x[k], hypers)) for k in range(K)
+    ]
+    return jax.tree.map(lambda *x: jnp.stack(x), *members)
+
+
+def _apply(params, grads, opt_state, hp: Hyper, lr):
+    updates, opt_state = _adam(hp).update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+    return params, opt_state
+
+
+def train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict]:
+    """One alternating GAN step (D1 and D2, then G) on ``batch`` (``map [B,s,s,1]``, ``state
+    [B,s,s,2]``, ``heuristic [B,s,s,1]``, float32 in [0, 1]). Pure; returns the new state and
+    a dict of scalar metrics (plus per-step ``[T]`` arrays ``h_mean``, ``d1_fake_t``,
+    ``d2_fake_t``)."""
+    cfg, hp = state.config, state.hyper
+    T = cfg.T
+    m, q, real = batch["map"], batch["state"], batch["heuristic"]
+    B, s = m.shape[0], m.shape[1]
+    key, k_z = jax.random.split(state.key)
+    z = sample_noise(k_z, (B, s, s, 1), cfg.noise)
+    G, D = generator(cfg), discriminator(cfg)
+
+    # 1. the generator's T steps, train mode, kept as a VJP
+    def gen_fwd(gp):
+        out, upd = G.apply(
+            {"params": gp, "batch_stats": state.g_stats},
+            q,
+            m,
+            z,
+            train=True,
+            mutable=["batch_stats"],
+        )
+        return out, upd["batch_stats"]
+
+    (h, logits), g_vjp, g_stats = jax.vjp(gen_fwd, state.g_params, has_aux=True)
+
+    # 2. the discriminators on [real; h_1; ...; h_T], one call each
+    fake = jax.lax.stop_gradient(h).reshape((T * B, s, s, 1))
+    x_all = jnp.concatenate([real, fake], axis=0)
+
+    def d_loss(dp, stats, cond):
+        c_all = jnp.tile(cond, (T + 1, 1, 1, 1))
+        lg, upd = D.apply(
+            {"params": dp, "batch_stats": stats},
+            x_all,
+            c_all,
+            groups=T + 1,
+            train=True,
+            mutable=["batch_stats"],
+        )
+        real_l, fake_l = lg[:B], lg[B:].reshape(T, B)
+        loss = losses.discriminator_loss(real_l, fake_l, hp.real_target)
+        return loss, (upd["batch_stats"], real_l, fake_l)
+
+    d_grad = jax.value_and_grad(d_loss, has_aux=True)
+    (d1_l, (d1_stats, d1_real, d1_fake)), g1 = d_grad(state.d1_params, state.d1_stats, m)
+    (d2_l, (d2_stats, d2_real, d2_fake)), g2 = d_grad(state.d2_params, state.d2_stats, q)
+    d1_params, d1_opt = _apply(state.d1_params, g1, state.d1_opt, hp, hp.lr_d1)
+    d2_params, d2_opt = _apply(state.d2_params, g2, state.d2_opt, hp, hp.lr_d2)
+    d1_params = losses.clip_params(d1_params, hp.clip)
+    d2_params = losses.clip_params(d2_params, hp.clip)
+
+    # 3. the generator against the updated discriminators
+    def g_loss(h, logits):
+        hf = h.reshape((T * B, s, s, 1))
+
+        def score(dp, stats, cond):
+            lg, _ = D.apply(
+                {"params": dp, "batch_stats": stats},
+                hf,
+                jnp.tile(cond, (T, 1, 1, 1)),
+                groups=T,
+                train=True,
+                mutable=["batch_stats"],
+            )
+            return lg.reshape(T, B)
+
+        l1, l2 = score(d1_params, d1_stats, m), score(d2_params, d2_stats, q)
+        adv = losses.generator_adv_loss(l1, l2, cfg.saturating)
+        pix = losses.pixel_loss(logits, real)
+        return hp.adv_weight * adv + hp.pixel_weight * pix, (adv, pix)
+
+    (g_l, (g_adv, pix)), cot = jax.value_and_grad(g_loss, argnums=(0, 1), has_aux=True)(h, logits)
+    (gg,) = g_vjp(cot)
+    g_params, g_opt = _apply(state.g_params, gg, state.g_opt, hp, hp.lr_g)
+
+    new = state.replace(
+        g_params=g_params,
+        g_stats=g_stats,
+        d1_params=d1_params,
+        d1_stats=d1_stats,
+        d2_params=d2_params,
+        d2_stats=d2_stats,
+        g_opt=g_opt,
+        d1_opt=d1_opt,
+        d2_opt=d2_opt,
+        step=state.step + 1,
+        key=key,
+    )
+    sig = jax.nn.sigmoid
+    metrics = dict(
+        g_loss=g_l,
+        g_adv=g_adv,
+        pixel=pix,
+        d1_loss=d1_l,
+        d2_loss=d2_l,
+        d1_real=sig(d1_real).mean(),
+        d1_fake=sig(d1_fake).mean(),
+        d2_real=sig(d2_real).mean(),
+        d2_fake=sig(d2_fake).mean(),
+        d1_fake_t=sig(d1_fake).mean(axis=1),
+        d2_fake_t=sig(d2_fake).mean(axis=1),
+        h_mean=h.mean(axis=(1, 2, 3, 4)),
+        g_grad_norm=optax.tree.norm(gg),
+        d1_grad_norm=optax.tree.norm(g1),
+        d2_grad_norm=optax.tree.norm(g2),
+    )
+    return new, metrics
+
+
+train_step_jit = jax.jit(train_step, donate_argnums=0)
+sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
+
+
+def generate(state: TrainState, map_m, state_q, key):
+    """The generator's T outputs ``h [T, B, s, s, 1]`` for a batch, eval-mode BatchNorm
+    (running statistics)."""
+    cfg = state.config
+    z = sample_noise(key, map_m.shape[:3] + (1,), cfg.noise)
+    h, _ = generator(cfg).apply(
+        {"params": state.g_params, "batch_stats": state.g_stats}, state_q, map_m, z, train=False
+    )
+    return h

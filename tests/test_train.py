@@ -1,0 +1,86 @@
+"""The train step on the tiny preset: no retrace, learning sanity, and the vmapped sweep."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rgm_jax import train
+
+CFG = train.PRESETS["tiny"]
+B = 4
+S = CFG.size
+
+
+@pytest.fixture(scope="module")
+def batch():
+    rng = np.random.default_rng(0)
+    occ = rng.random((B, S, S, 1)) > 0.8
+    state = np.zeros((B, S, S, 2), np.float32)
+    state[:, 3:6, 3:6, 0] = 1
+    state[:, -6:-3, -6:-3, 1] = 1
+    heur = np.zeros((B, S, S, 1), np.float32)
+    for b in range(B):  # a diagonal band from start to goal
+        for i in range(S):
+            heur[b, i, max(0, i - 2) : i + 3, 0] = 1
+    heur *= ~occ
+    return dict(
+        map=jnp.asarray(occ, jnp.float32), state=jnp.asarray(state), heuristic=jnp.asarray(heur)
+    )
+
+
+def test_train_step_runs_without_retracing(batch):
+    st = train.init_state(jax.random.key(0), CFG)
+    st, m1 = train.train_step_jit(st, batch)
+    n = train.train_step_jit._cache_size()
+    st, m2 = train.train_step_jit(st, batch)
+    assert train.train_step_jit._cache_size() == n
+    assert int(st.step) == 2
+    assert m2["h_mean"].shape == m2["d1_fake_t"].shape == (CFG.T,)
+    for k, v in m2.items():
+        assert bool(jnp.all(jnp.isfinite(v))), k
+    for k in ("d1_real", "d1_fake", "d2_real", "d2_fake"):
+        assert 0 < float(m2[k]) < 1
+    bound = float(st.hyper.clip)
+    for p in jax.tree.leaves((st.d1_params, st.d2_params)):
+        assert float(jnp.abs(p).max()) <= bound
+
+
+def test_pixel_loss_decreases(batch):
+    hp = train.Hyper(lr_g=3e-3, pixel_weight=10.0)
+    st = train.init_state(jax.random.key(1), CFG, hp)
+    pix = []
+    for _ in range(12):
+        st, m = train.train_step_jit(st, batch)
+        pix.append(float(m["pixel"]))
+    assert np.mean(pix[-3:]) < 0.8 * pix[0], pix
+
+
+def test_sweep_member_matches_single_run(batch):
+    # Adam's eps raised from 1e-8: a weight whose gradient is zero in exact arithmetic (a conv
+    # followed by BatchNorm on a constant input channel) gets float noise of ~1e-9, which Adam
+    # with eps=1e-8 turns into a +-lr step of either sign, so the vmapped and the single run
+    # (same maths, different float summation order) would differ by up to lr on such weights.
+    hypers = [
+        train.Hyper(lr_g=1e-3, pixel_weight=1.0, eps=1e-4),
+        train.Hyper(lr_g=2e-4, lr_d1=5e-4, real_target=1.0, clip=0.05, eps=1e-4),
+        train.Hyper(lr_g=5e-4, lr_d2=1e-4, b1=0.9, pixel_weight=0.5, eps=1e-4),
+    ]
+    key = jax.random.key(7)
+    sweep = train.init_sweep(key, CFG, train.Hyper.stack(hypers))
+    for _ in range(2):
+        sweep, sm = train.sweep_step(sweep, batch)
+    assert sm["g_loss"].shape == (3,)
+    keys = jax.random.split(key, 3)
+    for k, hp in enumerate(hypers):
+        st = train.init_state(keys[k], CFG, hp)
+        for _ in range(2):
+            st, m = train.train_step_jit(st, batch)
+        member = jax.tree.map(lambda x, k=k: x[k], sweep)
+        for a, b in zip(
+            jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats)),
+            jax.tree.leaves((member.g_params, member.d1_params, member.d2_params, member.g_stats)),
+            strict=True,
+        ):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(m["g_loss"], sm["g_loss"][k], rtol=1e-4, atol=1e-6)
