@@ -85,14 +85,19 @@ def rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig = GroundTr
     occ = np.asarray(occ_PxHxW, bool)
     P, H, W = occ.shape
     keys = jax.random.split(key, (cfg.runs, P))
-    # Pad to a multiple of 64 problems (repeating the last) so shards of different sizes
-    # share one compiled planner; the padding's results are cut off below.
-    Q = -(-P // 64) * 64
-    pad = np.r_[np.arange(P), np.full(Q - P, P - 1)]
+    # Blocks of 64 problems (the last padded by repeating a problem): every block shares one
+    # compiled planner, and peak memory stays bounded. One call over 256 problems x 50 runs
+    # peaked at 1.7 GB RSS against 0.7 GB for 64, though XLA's own memory analysis of either
+    # is under 15 MB: something in the CPU runtime grows with the loop's length.
+    blk = 64
+    pad = np.r_[np.arange(P), np.full(-P % blk, P - 1)]
     keys = jax.numpy.concatenate([keys, keys[:, pad[P:]]], axis=1)
-    res = jax.device_get(plan_batch(occ[pad], np.asarray(start_Px2)[pad],
-                                    np.asarray(goal_Px2)[pad], None, keys, cfg.planner(H, W)))
-    res = jax.tree.map(lambda x: x[:, :P], res)
+    starts, goals = np.asarray(start_Px2)[pad], np.asarray(goal_Px2)[pad]
+    parts = [jax.device_get(plan_batch(occ[pad[i:i + blk]], starts[i:i + blk],
+                                       goals[i:i + blk], None, keys[:, i:i + blk],
+                                       cfg.planner(H, W)))
+             for i in range(0, len(pad), blk)]
+    res = jax.tree.map(lambda *x: np.concatenate(x, axis=1)[:, :P], *parts)
     ok = res.success & (res.path_len <= cfg.max_path)
     rate = ok.mean(axis=0)
     masks = np.zeros((P, H, W), bool)
