@@ -112,9 +112,13 @@ def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range) -> tuple[dict, 
     occ_M, st, gl, owner = [], [], [], []
     for i, m in enumerate(idx):
         k_map, k_prob = jax.random.split(_key(cfg, part, m))
-        occ = maps.generate(part.family, k_map, R)
+        lay = maps.layout(part.family, k_map)
+        occ = maps.rasterise(lay, R)
+        # The paper's bug-trap problems start inside the trap.
+        trap = maps.trap_interior(lay, R) if part.family == "bugtrap" else None
         a, b = problems.sample_problems(
-            occ, k_prob, part.pairs, cfg.problem, name=f"{part.family} map {m}"
+            occ, k_prob, part.pairs, cfg.problem, name=f"{part.family} map {m}",
+            inside=trap, inside_prob=cfg.problem.trap_start_prob,
         )
         occ_M.append(occ)
         st.append(a)

@@ -121,6 +121,21 @@ def rasterise(layout: Layout, H: int, W: int | None = None) -> np.ndarray:
     return occ
 
 
+def trap_interior(layout: Layout, H: int, W: int | None = None) -> np.ndarray:
+    """Free cells inside a bug trap's bounding box: bool ``[H, W]`` (all False without traps).
+
+    The paper's bug-trap problems start inside the trap: a planner must find the way out
+    through the mouth, which uniform sampling does slowly."""
+    W = H if W is None else W
+    occ = rasterise(layout, H, W)
+    xc = (np.arange(W) + 0.5) / W
+    yc = (np.arange(H) + 0.5) / H
+    inside = np.zeros((H, W), bool)
+    for x0, y0, x1, y1, _ in np.asarray(layout.traps_Tx5, np.float64).reshape(-1, 5):
+        inside |= ((yc[:, None] > y0) & (yc[:, None] < y1)) & ((xc[None] > x0) & (xc[None] < x1))
+    return inside & ~occ
+
+
 def _rect(x0: float, y0: float, x1: float, y1: float) -> list[float]:
     return [min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)]
 

@@ -39,6 +39,7 @@ class ProblemConfig:
 
     min_dist_frac: float = 0.5
     max_tries: int = 200
+    trap_start_prob: float = 0.5  # bug-trap maps: share of problems that start inside a trap
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.min_dist_frac <= math.sqrt(2.0)):
@@ -83,7 +84,7 @@ def _centres(cells_Nx2: np.ndarray) -> np.ndarray:
 
 def _sample(
     occ: np.ndarray, labels: np.ndarray, rng: np.random.Generator, cfg: ProblemConfig,
-    name: str | None,
+    name: str | None, inside: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     H, W = occ.shape
     free = np.argwhere(labels > 0)  # [F, 2] (r, c)
@@ -92,15 +93,20 @@ def _sample(
     d_min = cfg.min_dist_frac * min(H, W)
     lab = labels[free[:, 0], free[:, 1]]
     xy = _centres(free)
+    pool = np.arange(free.shape[0])
+    if inside is not None:  # the start must come from these cells (when any is free)
+        pool = np.nonzero(inside[free[:, 0], free[:, 1]])[0]
+        if pool.size == 0:
+            pool, inside = np.arange(free.shape[0]), None
     for _ in range(cfg.max_tries):
-        i = int(rng.integers(free.shape[0]))
+        i = int(pool[rng.integers(pool.size)])
         ok = (lab == lab[i]) & (np.hypot(*(xy - xy[i]).T) >= d_min)
         ok[i] = False  # d_min = 0 must still give two distinct cells
         cand = np.nonzero(ok)[0]
         if cand.size == 0:
             continue  # a small or cramped component: try another start
         j = int(cand[rng.integers(cand.size)])
-        if rng.random() < 0.5:  # the start is drawn first; swapping makes the pair symmetric
+        if inside is None and rng.random() < 0.5:  # swapping makes the pair symmetric
             i, j = j, i
         return xy[i].copy(), xy[j].copy()
     raise ValueError(
@@ -127,16 +133,21 @@ def sample_problem(
 
 def sample_problems(
     occ_HxW: np.ndarray, key: jax.Array, n: int, cfg: ProblemConfig = ProblemConfig(),
-    name: str | None = None,
+    name: str | None = None, inside: np.ndarray | None = None, inside_prob: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``n`` problems on one map, problem i from ``jax.random.split(key, n)[i]`` (so problem i
-    equals ``sample_problem(occ, split[i], cfg)``): ``starts [n, 2]``, ``goals [n, 2]``."""
+    equals ``sample_problem(occ, split[i], cfg)``): ``starts [n, 2]``, ``goals [n, 2]``.
+
+    With ``inside`` (bool ``[H, W]``, e.g. ``maps.trap_interior``), each problem's start is
+    drawn from those cells with probability ``inside_prob`` (and the pair is not swapped)."""
     occ = _grid(occ_HxW)
     labels = components(occ)
     starts = np.zeros((n, 2))
     goals = np.zeros((n, 2))
     for i, k in enumerate(jax.random.split(key, n)):
-        starts[i], goals[i] = _sample(occ, labels, _rng(k), cfg, name)
+        rng = _rng(k)
+        use = inside is not None and rng.random() < inside_prob
+        starts[i], goals[i] = _sample(occ, labels, rng, cfg, name, inside if use else None)
     return starts, goals
 
 

@@ -142,3 +142,20 @@ def test_mpd_problems():
         problems.mpd_problems(occ2, goals2, jax.random.key(0))
     with pytest.raises(ValueError, match="goals_Nx2 must have shape"):
         problems.mpd_problems(occ2, goals2[:1], jax.random.key(0))
+
+
+def test_bugtrap_starts_inside_the_trap():
+    from rgm_jax import maps
+
+    for i in range(5):
+        lay = maps.layout("bugtrap", jax.random.key(i))
+        occ = maps.rasterise(lay, 64)
+        inside = maps.trap_interior(lay, 64)
+        assert inside.any() and not (inside & occ).any()
+        starts, goals = problems.sample_problems(occ, jax.random.key(50 + i), 6, inside=inside)
+        cells = np.floor(starts).astype(int)
+        assert inside[cells[:, 1], cells[:, 0]].all()
+        # The goal still obeys the distance rule, and the way out of the trap exists.
+        assert (np.linalg.norm(goals - starts, axis=1) >= 0.5 * 64 - 1e-9).all()
+        for s, g in zip(starts, goals, strict=True):
+            assert np.isfinite(geometry.optimal_cost(occ, s, g)[0])
