@@ -140,6 +140,17 @@ def test_chunking_does_not_change_results():
     np.testing.assert_array_equal(a.nodes, b.nodes)
 
 
+def test_relaxation_and_doubling_agree():
+    """Two exact subtree updates, written differently, give the same trees."""
+    keys = jax.random.split(jax.random.key(6), len(OCC))
+    small = CFG.replace(iterations=300)
+    a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small))
+    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys,
+                                  small.replace(cost_update="relax")))
+    np.testing.assert_array_equal(a.tree.parent, b.tree.parent)
+    np.testing.assert_allclose(a.tree.cost, b.tree.cost, rtol=1e-5, atol=1e-4)
+
+
 def test_compiles_once_for_new_problems(rrt_star_runs):
     before = plan_batch_jit._cache_size()
     occ = np.roll(OCC, 3, axis=2)

@@ -1,8 +1,10 @@
 """One planning problem, start to finish, as a pure function: RRT, RRT*, HRRT*, Informed RRT*.
 
-``plan_one`` runs a static number of iterations in a ``lax.scan`` and never stops early, so
+``plan_one`` runs a static number of iterations (a ``lax.scan`` over record chunks), so
 ``vmap`` over problems and seeds is free; a problem that is ``done`` (``stop_at_first``) or whose
-buffer is full simply stops changing. ``plan_batch`` in ``batch.py`` is the checked entry point.
+buffer is full simply stops changing. With ``stop_at_first`` the chunks run in a while loop
+that ends once every run vmapped together is done. ``plan_batch`` in ``batch.py`` is the
+checked entry point.
 """
 
 from __future__ import annotations
