@@ -71,7 +71,7 @@ def main(argv=None) -> None:
     ap.add_argument("--small-build", type=Path)
     a = ap.parse_args(argv)
     res = {}
-    for name, n in (("small", 32), ("paper", 8)):
+    for name, n in (("small", 32), ("paper", 16)):
         res[name] = _gt_rates(data.PRESETS[name], n)
     # The iterator, on a synthetic in-memory dataset of the small preset's shape.
     P, s = 1024, 64

@@ -85,12 +85,14 @@ def rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig = GroundTr
     occ = np.asarray(occ_PxHxW, bool)
     P, H, W = occ.shape
     keys = jax.random.split(key, (cfg.runs, P))
-    # Blocks of 64 problems (the last padded by repeating a problem): every block shares one
-    # compiled planner, and peak memory stays bounded. One call over 256 problems x 50 runs
+    # Blocks of 64 problems (the last padded by repeating a problem): blocks share a few
+    # compiled planners, and peak memory stays bounded. One call over 256 problems x 50 runs
     # peaked at 1.7 GB RSS against 0.7 GB for 64, though XLA's own memory analysis of either
     # is under 15 MB: something in the CPU runtime grows with the loop's length.
+    # The last block is padded to a multiple of 16 only, so a small shard wastes little.
     blk = 64
-    pad = np.r_[np.arange(P), np.full(-P % blk, P - 1)]
+    tail = P % blk
+    pad = np.r_[np.arange(P), np.full((-tail % 16) if tail else 0, P - 1)]
     keys = jax.numpy.concatenate([keys, keys[:, pad[P:]]], axis=1)
     starts, goals = np.asarray(start_Px2)[pad], np.asarray(goal_Px2)[pad]
     parts = [jax.device_get(plan_batch(occ[pad[i:i + blk]], starts[i:i + blk],
