@@ -93,7 +93,7 @@ def rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig = GroundTr
     blk = 64
     tail = P % blk
     pad = np.r_[np.arange(P), np.full((-tail % 16) if tail else 0, P - 1)]
-    keys = jax.numpy.concatenate([keys, keys[:, pad[P:]]], axis=1)
+    keys = jnp.concatenate([keys, keys[:, pad[P:]]], axis=1)
     starts, goals = np.asarray(start_Px2)[pad], np.asarray(goal_Px2)[pad]
     parts = [jax.device_get(plan_batch(occ[pad[i:i + blk]], starts[i:i + blk],
                                        goals[i:i + blk], None, keys[:, i:i + blk],

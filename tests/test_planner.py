@@ -272,8 +272,10 @@ def test_bad_heuristics():
     with pytest.raises(ValueError, match=">= 0"):
         plan_batch(occ, s, g, -np.ones((1, 8, 8)), config=cfg)
     with pytest.warns(UserWarning, match="all zero"):
-        r = plan_batch(occ, s, g, np.zeros((1, 8, 8)), config=cfg)
-    assert np.isfinite(r.cost).all() or not r.success.any()  # ran, uniformly
+        # Start and goal swapped: were the empty mask sampled anyway, every sample would land
+        # in the last cell, beside the start, and the goal would stay out of reach.
+        r = plan_batch(occ, g, s, np.zeros((1, 8, 8)), config=cfg.replace(goal_bias=0.0))
+    assert bool(r.success[0])  # it planned, sampling uniformly, on the open map
 
 
 def test_bad_config_is_named():

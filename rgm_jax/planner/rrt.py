@@ -74,16 +74,20 @@ def knn_count(n: jax.Array, cfg: PlannerConfig) -> jax.Array:
     return jnp.ceil(k_rrt * jnp.log(c)).astype(jnp.int32)
 
 
+def _n_base(cfg: PlannerConfig) -> int:
+    """Uniforms of the base sample: a point, or one (radius, angle) pair per informed try."""
+    return 2 * cfg.informed_tries if cfg.informed else 2
+
+
 def n_uniforms(cfg: PlannerConfig) -> int:
     """Uniforms one iteration draws: goal bias and heuristic coins, the base sample, the
     heuristic's cell and offset."""
-    base = 2 * cfg.informed_tries if cfg.informed else 2
-    return 2 + base + (3 if cfg.uses_heuristic else 0)
+    return 2 + _n_base(cfg) + (3 if cfg.uses_heuristic else 0)
 
 
 def _sample(u: jax.Array, t_state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
     u_goal, u_heur = u[0], u[1]
-    nb = 2 * cfg.informed_tries if cfg.informed else 2
+    nb = _n_base(cfg)
     u_base = u[2:2 + nb]
     if cfg.informed:
         x = sampling.informed(u_base, start, goal, t_state.best_cost, H, W)
