@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -116,6 +117,72 @@ def cmd_data_build(a: argparse.Namespace) -> int:
     return 0
 
 
+def _setting(text: str) -> tuple[str, object]:
+    k, sep, v = text.partition("=")
+    if not sep or not k:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return k, json.loads(v)
+    except json.JSONDecodeError:
+        return k, v  # a bare string, e.g. noise=normal
+
+
+def _coerce(name: str, old, v):
+    """``v`` as the type of the field's current value ``old`` (None: anything)."""
+    if isinstance(old, tuple) and isinstance(v, list):
+        return tuple(v)
+    ok = (old is None or isinstance(old, tuple) and isinstance(v, tuple)
+          or isinstance(old, bool) and isinstance(v, bool)
+          or not isinstance(old, bool) and isinstance(old, int) and type(v) is int
+          or isinstance(old, float) and type(v) in (int, float)
+          or isinstance(old, str) and isinstance(v, str))
+    if not ok:
+        raise ValueError(f"--set {name}={json.dumps(v)}: expected a {type(old).__name__} "
+                         f"like the default {old!r}")
+    return float(v) if isinstance(old, float) else v
+
+
+def resolve_train_config(preset: str, sets: list[tuple[str, object]], **run_over):
+    """The preset's (RunConfig, ModelConfig, Hyper) with ``--set NAME=VALUE`` applied to
+    whichever of the three has a field NAME, then the explicit run flags."""
+    import dataclasses
+
+    from rgm_jax import train, train_loop
+
+    parts = {"run": train_loop.RUN_PRESETS[preset], "model": train.PRESETS[preset],
+             "hyper": train.HYPER_PRESETS[preset]}
+    for k, v in sets:
+        owner = [n for n, c in parts.items() if k in {f.name for f in dataclasses.fields(c)}]
+        if not owner:
+            raise ValueError(f"--set {k}=...: no run, model or hyperparameter field {k!r}")
+        c = parts[owner[0]]
+        parts[owner[0]] = dataclasses.replace(c, **{k: _coerce(k, getattr(c, k), v)})
+    run = dataclasses.replace(parts["run"], **{k: v for k, v in run_over.items() if v is not None})
+    return run, parts["model"], parts["hyper"]
+
+
+def cmd_train(a: argparse.Namespace) -> int:
+    from rgm_jax import train_loop
+
+    run, model, hyper = resolve_train_config(
+        a.preset, a.set or [], steps=a.steps, batch_size=a.batch_size, seed=a.seed,
+        save_every=a.save_every)
+    try:
+        res = train_loop.fit(run, model, hyper, a.data, a.out, resume=a.resume,
+                             progress=not a.no_progress)
+    except train_loop.NonFiniteLoss as e:
+        print(f"rgm-jax train: stopped: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt as e:
+        print(f"rgm-jax train: {e}", file=sys.stderr)
+        return 130
+    ev = res["eval"]
+    iou = f", held-out IoU of h_T {ev['iou_t'][-1]:.3f}" if ev else ""
+    print(f"trained {model.name} to step {res['step']} ({res['samples_per_s']:.1f} samples/s)"
+          f"{iou}; wrote {a.out}/metrics.jsonl, config.json, checkpoints/, figures/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from rgm_jax.planner.config import ALGORITHMS
 
@@ -147,6 +214,21 @@ def build_parser() -> argparse.ArgumentParser:
     db.add_argument("--out", required=True)
     db.add_argument("--seed", type=int)
     db.set_defaults(fn=cmd_data_build)
+
+    tr = sub.add_parser("train", help="train the RGM on a dataset (rgm-jax data build)")
+    tr.add_argument("--preset", choices=("tiny", "small", "paper"), required=True)
+    tr.add_argument("--data", required=True, help="dataset directory (with manifest.json)")
+    tr.add_argument("--out", required=True, help="run directory")
+    tr.add_argument("--steps", type=int)
+    tr.add_argument("--batch-size", type=int)
+    tr.add_argument("--seed", type=int)
+    tr.add_argument("--save-every", type=int)
+    tr.add_argument("--set", action="append", type=_setting, metavar="NAME=VALUE",
+                    help="override a run, model or hyperparameter field, e.g. lr_g=1e-4, "
+                    "saturating=false, pixel_weight=1 (repeatable)")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out")
+    tr.add_argument("--no-progress", action="store_true")
+    tr.set_defaults(fn=cmd_train)
 
     be = sub.add_parser("bench", help="benchmarks")
     bsub = be.add_subparsers(dest="what", required=True)

@@ -293,19 +293,23 @@ def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
     return np.stack(out, axis=-1)
 
 
-def batches(data: dict, key: jax.Array, batch_size: int, *, disk_radius: float = 2.0):
+def batches(data: dict, key: jax.Array, batch_size: int, *, disk_radius: float = 2.0,
+            start: int = 0):
     """Endless shuffled batches (a new permutation each epoch, from ``key``), each a dict of
     float32 in [0, 1]: ``map [B, s, s, 1]``, ``state [B, s, s, 2]``, ``heuristic [B, s, s, 1]``.
-    The last partial batch of an epoch is dropped so every batch has the same shape."""
+    The last partial batch of an epoch is dropped so every batch has the same shape. Batch i
+    depends only on (data, key, batch_size, i): ``start=n`` yields from the n-th batch on, as
+    an iterator that had already yielded n batches would (a resumed run sees the same data)."""
     P = len(data["start"])
     if P < batch_size:
         raise ValueError(f"batch_size={batch_size} exceeds the {P} problems selected")
     s = data["heuristic"].shape[-1]
     scale = float(data["scale"])
-    epoch = 0
+    per_epoch = P // batch_size
+    epoch, i0 = divmod(start, per_epoch)
     while True:
         perm = np.asarray(jax.random.permutation(jax.random.fold_in(key, epoch), P))
-        for i in range(0, P - batch_size + 1, batch_size):
+        for i in range(i0 * batch_size, per_epoch * batch_size, batch_size):
             b = perm[i : i + batch_size]
             yield dict(
                 map=data["maps_model"][b, ..., None].astype(np.float32),
@@ -314,4 +318,4 @@ def batches(data: dict, key: jax.Array, batch_size: int, *, disk_radius: float =
                 ),
                 heuristic=(data["heuristic"][b, ..., None] / np.float32(255)),
             )
-        epoch += 1
+        epoch, i0 = epoch + 1, 0

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from collections.abc import Sequence
 
 import jax
@@ -62,7 +63,11 @@ class ModelConfig:
         return self.T if self.unroll is None else self.unroll
 
     def to_json(self) -> dict:
-        return dataclasses.asdict(self)
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_json(cls, d: dict) -> ModelConfig:
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 PRESETS = {
@@ -79,6 +84,7 @@ PRESETS = {
         T=3,
         d_branch_widths=(16, 32),
         d_trunk_widths=(64, 128),
+        saturating=False,  # with HYPER_PRESETS["small"]: see there
     ),
     # the paper's sizes: (16, 16, 256) after the encoder, six residual blocks, (4, 4, 512) in the
     # discriminators. T is not given in the paper; 5 (the reference PyTorch implementation's).
@@ -118,6 +124,17 @@ class Hyper:
     def stack(hypers: Sequence[Hyper]) -> Hyper:
         """K settings -> one Hyper whose leaves are [K] arrays (for ``init_sweep``)."""
         return jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v, jnp.float32) for v in x]), *hypers)
+
+
+# What each preset trains with. ``small`` departs from the paper (docs/model.md has the
+# numbers): with the paper's losses alone the held-out IoU fell below an all-free-space guess
+# within 300 steps; a pixel term weighted 100 (per-pixel gradients of a mean BCE are ~100x
+# smaller than the discriminators') and G's lr 1e-3 learn with the adversarial term kept.
+HYPER_PRESETS = {
+    "tiny": Hyper(),
+    "small": Hyper(lr_g=1e-3, pixel_weight=100.0),
+    "paper": Hyper(),
+}
 
 
 @struct.dataclass
@@ -335,7 +352,25 @@ def train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict]:
     return new, metrics
 
 
+# The losses and gradient norms a guarded step checks, in the order ``metrics["finite"]`` has.
+GUARDED = ("g_loss", "d1_loss", "d2_loss", "g_grad_norm", "d1_grad_norm", "d2_grad_norm")
+
+
+def guarded_train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict]:
+    """``train_step`` that keeps the input state when a loss or a gradient norm is not finite.
+
+    ``metrics["finite"]`` is a bool ``[len(GUARDED)]``; when any is False the returned state
+    is the input state, bit for bit, so the caller can still save it after the input buffers
+    were donated (the training loop stops there, naming the step and the loss)."""
+    new, m = train_step(state, batch)
+    finite = jnp.stack([jnp.isfinite(m[k]) for k in GUARDED])
+    ok = finite.all()
+    new = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, state)
+    return new, {**m, "finite": finite}
+
+
 train_step_jit = jax.jit(train_step, donate_argnums=0)
+guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
 sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
 
 

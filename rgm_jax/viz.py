@@ -48,3 +48,30 @@ def save_plan_figure(path, occ_HxW, start_2, goal_2, **kw) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def save_recurrent_figure(path, map_BxSxS, state_BxSxSx2, h_TxBxSxS, gt_BxSxS,
+                          title: str | None = None) -> None:
+    """One row per example: the map with start (red) and goal (green), the T recurrent
+    outputs h_1..h_T, and the ground truth (the paper's figure of recurrent outputs)."""
+    h = np.asarray(h_TxBxSxS)
+    T, B = h.shape[:2]
+    fig, axes = plt.subplots(B, T + 2, figsize=(1.6 * (T + 2), 1.6 * B), squeeze=False)
+    for b in range(B):
+        rgb = np.repeat(1.0 - np.asarray(map_BxSxS[b], np.float32)[..., None], 3, -1)
+        st = np.asarray(state_BxSxSx2[b]) > 0.5
+        rgb[st[..., 0]] = (0.85, 0.1, 0.1)
+        rgb[st[..., 1]] = (0.1, 0.7, 0.1)
+        panels = [("input", rgb)] + [(f"h{t + 1}", h[t, b]) for t in range(T)]
+        panels.append(("ground truth", np.asarray(gt_BxSxS[b])))
+        for ax, (name, img) in zip(axes[b], panels, strict=True):
+            ax.imshow(img, cmap="magma", vmin=0, vmax=1, interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if b == 0:
+                ax.set_title(name, fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -144,6 +144,21 @@ def test_batches(built):
         next(data.batches(only, jax.random.key(0), 10_000))
 
 
+def test_batches_resume_at_any_index(built):
+    d = data.load(built[0], "train")
+    per_epoch = len(d["start"]) // 4
+    it = data.batches(d, jax.random.key(3), 4)
+    seq = [next(it)["heuristic"] for _ in range(2 * per_epoch + 1)]
+    for n in (1, per_epoch - 1, per_epoch, 2 * per_epoch):  # inside, at and across epochs
+        np.testing.assert_array_equal(next(data.batches(d, jax.random.key(3), 4, start=n))[
+            "heuristic"], seq[n], err_msg=f"start={n}")
+    # every problem once per epoch (the permutation, not a resample)
+    idx = np.concatenate([np.flatnonzero(
+        (d["heuristic"] == (h[..., 0] * 255).round()).all((1, 2)))[:1] for h in
+        np.concatenate(seq[:per_epoch])])
+    assert len(set(idx.tolist())) == len(idx)
+
+
 def test_state_images_are_disks():
     img = data.state_images(np.array([[4.5, 2.5]]), np.array([[10.0, 10.0]]), 16, 1.0)
     assert img.shape == (1, 16, 16, 2)

@@ -31,10 +31,10 @@ def batch():
 
 def test_train_step_runs_without_retracing(batch):
     st = train.init_state(jax.random.key(0), CFG)
-    st, m1 = train.train_step_jit(st, batch)
-    n = train.train_step_jit._cache_size()
-    st, m2 = train.train_step_jit(st, batch)
-    assert train.train_step_jit._cache_size() == n
+    st, m1 = train.guarded_step_jit(st, batch)
+    n = train.guarded_step_jit._cache_size()
+    st, m2 = train.guarded_step_jit(st, batch)
+    assert train.guarded_step_jit._cache_size() == n
     assert int(st.step) == 2
     assert m2["h_mean"].shape == m2["d1_fake_t"].shape == (CFG.T,)
     for k, v in m2.items():
@@ -51,7 +51,7 @@ def test_pixel_loss_decreases(batch):
     st = train.init_state(jax.random.key(1), CFG, hp)
     pix = []
     for _ in range(12):
-        st, m = train.train_step_jit(st, batch)
+        st, m = train.guarded_step_jit(st, batch)
         pix.append(float(m["pixel"]))
     assert np.mean(pix[-3:]) < 0.8 * pix[0], pix
 
@@ -75,7 +75,7 @@ def test_sweep_member_matches_single_run(batch):
     for k, hp in enumerate(hypers):
         st = train.init_state(keys[k], CFG, hp)
         for _ in range(2):
-            st, m = train.train_step_jit(st, batch)
+            st, m = train.guarded_step_jit(st, batch)
         member = jax.tree.map(lambda x, k=k: x[k], sweep)
         for a, b in zip(
             jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats)),

@@ -1,0 +1,120 @@
+"""Checkpoints of a ``TrainState`` with orbax-checkpoint's ``CheckpointManager``.
+
+A checkpoint directory ``<dir>/<step>/`` holds two items: ``state`` (the TrainState's arrays,
+``StandardSave``: params, batch statistics, Adam states, step, key data, hyperparameters) and
+``meta`` (``JsonSave``: the ``ModelConfig`` and ``Hyper`` that rebuild the state's structure,
+and whatever the caller adds, e.g. the run config). Orbax writes a step to a temporary
+directory and renames it when complete, so a killed save never leaves a step that restores
+half-written; saves are synchronous because the training loop donates the state's buffers to
+the next step right after saving.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+from flax import serialization
+
+from rgm_jax import train
+from rgm_jax.train import Hyper, ModelConfig, TrainState
+
+_OPT = ("g_opt", "d1_opt", "d2_opt")
+
+
+def _to_tree(state: TrainState, optimizer: bool = True) -> dict:
+    """The state as a dict of arrays (typed PRNG key as its raw uint32 data); without the
+    three Adam states when ``optimizer`` is False."""
+    d = serialization.to_state_dict(state.replace(key=jax.random.key_data(state.key)))
+    d = {k: v for k, v in d.items() if optimizer or k not in _OPT}
+    return jax.tree.map(np.asarray, d)
+
+
+def _abstract_tree(config: ModelConfig, hyper: Hyper) -> tuple[TrainState, dict]:
+    like = jax.eval_shape(lambda k: train._init_state(k, config, hyper.as_arrays()),
+                          jax.random.key(0))
+    raw = like.replace(key=jax.eval_shape(jax.random.key_data, like.key))
+    return like, serialization.to_state_dict(raw)
+
+
+def _from_tree(tree: dict, config: ModelConfig, hyper: Hyper) -> TrainState:
+    like, _ = _abstract_tree(config, hyper)
+    if _OPT[0] not in tree:  # saved without optimizer states: Adam restarts from zero moments
+        adam = train._adam(hyper.as_arrays())
+        tree = {**tree, **{k: serialization.to_state_dict(adam.init(tree[k[:-4] + "_params"]))
+                           for k in _OPT}}
+    st = serialization.from_state_dict(like, tree)
+    st = jax.tree.map(jnp.asarray, st)  # device arrays, so the next step can donate them
+    return st.replace(key=jax.random.wrap_key_data(st.key), config=config)
+
+
+def meta_of(state: TrainState, **extra) -> dict:
+    hyper = {k: float(v) for k, v in serialization.to_state_dict(state.hyper).items()}
+    return dict(model=state.config.to_json(), hyper=hyper, step=int(state.step), **extra)
+
+
+class Checkpoints:
+    """The run's checkpoints: ``save`` keeps the last ``keep`` steps; ``restore`` the latest."""
+
+    def __init__(self, directory: str | os.PathLike, keep: int = 3):
+        opts = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False,
+                                            create=True)
+        self.dir = Path(directory).absolute()
+        self._mngr = ocp.CheckpointManager(self.dir, options=opts)
+
+    def save(self, state: TrainState, optimizer: bool = True, **extra) -> Path:
+        """Save ``state`` at its step (a no-op if that step is saved); ``optimizer=False``
+        leaves out the Adam states (a third of the size: for shipping a trained model)."""
+        step = int(state.step)
+        if step not in self._mngr.all_steps():
+            self._mngr.save(step, args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_to_tree(state, optimizer)),
+                meta=ocp.args.JsonSave(meta_of(state, optimizer=optimizer, **extra))))
+        return self.dir / str(step)
+
+    def steps(self) -> list[int]:
+        return sorted(self._mngr.all_steps())
+
+    def latest_step(self) -> int | None:
+        return self._mngr.latest_step()
+
+    def restore(self, step: int | None = None) -> tuple[TrainState, dict]:
+        """The state saved at ``step`` (default: the latest) and its meta dict."""
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"{self.dir}: no checkpoint to restore")
+        meta = self._mngr.restore(step, args=ocp.args.Composite(
+            meta=ocp.args.JsonRestore()))["meta"]
+        config, hyper = ModelConfig.from_json(meta["model"]), Hyper(**meta["hyper"])
+        _, abstract = _abstract_tree(config, hyper)
+        if not meta.get("optimizer", True):
+            abstract = {k: v for k, v in abstract.items() if k not in _OPT}
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, abstract)
+        tree = self._mngr.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract)))["state"]
+        return _from_tree(tree, config, hyper), meta
+
+    def close(self) -> None:
+        self._mngr.close()
+
+    def __enter__(self) -> Checkpoints:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def load(path: str | os.PathLike, step: int | None = None) -> tuple[TrainState, dict]:
+    """A trained state from a run directory (``RUN`` or ``RUN/checkpoints``) or a checkpoint
+    directory such as ``checkpoints/small``: ``(state, meta)``; ``state.config`` and
+    ``state.hyper`` are as trained."""
+    p = Path(path)
+    for d in (p / "checkpoints", p):
+        if d.is_dir() and any(c.name.isdigit() for c in d.iterdir()):
+            with Checkpoints(d) as ck:
+                return ck.restore(step)
+    raise FileNotFoundError(f"{path}: no orbax checkpoint steps here or under checkpoints/")

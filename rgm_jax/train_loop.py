@@ -1,0 +1,254 @@
+"""The training run: data in, checkpoints, metrics and figures out. All side effects live here;
+the step itself is ``train.guarded_step_jit``.
+
+A run directory ``RUN`` holds ``config.json`` (the resolved run, model, hyperparameters and
+data), ``metrics.jsonl`` (one line a step, ``{"step", "kind": "train", ...}``, and one line an
+evaluation, ``"kind": "eval"``), ``checkpoints/<step>/`` (orbax) and ``figures/step_*.png``.
+Batch i of a run depends only on (data, seed, batch size, i), and a restored state equals the
+saved one bit for bit, so a resumed run repeats the uninterrupted run's steps exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rgm_jax import data as data_lib
+from rgm_jax import train
+from rgm_jax.checkpoint import Checkpoints
+from rgm_jax.io_utils import json_float, write_json_atomic
+from rgm_jax.train import Hyper, ModelConfig, TrainState
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    steps: int = 200
+    batch_size: int = 8
+    seed: int = 0
+    save_every: int = 100
+    keep: int = 3  # checkpoints kept (the last few)
+    eval_every: int = 50
+    figure_every: int = 100
+    eval_problems: int = 64  # held-out problems of the training families, fixed for the run
+    disk_radius: float = 2.0  # start / goal disks of the state image, model cells
+
+
+# What ``rgm-jax train --preset`` starts from; every field can be overridden.
+RUN_PRESETS = {
+    "tiny": RunConfig(steps=20, batch_size=4, save_every=10, eval_every=10, figure_every=10,
+                      eval_problems=8, disk_radius=1.5),
+    # about an hour on a 2-core CPU (0.62 s a step)
+    "small": RunConfig(steps=5000, batch_size=8, save_every=250, eval_every=250,
+                       figure_every=500),
+    "paper": RunConfig(steps=50_000, batch_size=32, save_every=1000, eval_every=1000,
+                       figure_every=2000),
+}
+
+
+class NonFiniteLoss(RuntimeError):
+    """A loss or gradient norm became NaN or inf; the message names the step and the loss."""
+
+
+def check_data(d: dict, model: ModelConfig, data_dir) -> None:
+    """Raise ValueError when the dataset cannot feed ``model`` (resolution, array ranks)."""
+    h, m = d["heuristic"], d["maps_model"]
+    if h.ndim != 3 or m.ndim != 3 or h.shape[1:] != m.shape[1:] or h.shape[1] != h.shape[2]:
+        raise ValueError(f"{data_dir}: expected heuristic and maps_model [P, s, s], got "
+                         f"{h.shape} and {m.shape}")
+    if h.shape[1] != model.size:
+        raise ValueError(
+            f"{data_dir}: the dataset is at model resolution {h.shape[1]} x {h.shape[1]}, but "
+            f"the model config {model.name!r} takes {model.size} x {model.size} inputs; build "
+            f"a dataset with a matching preset or choose another --preset")
+
+
+def _eval_fn(state: TrainState, batch: dict, key: jax.Array) -> dict:
+    """Scores of the T outputs on a fixed held-out batch, eval-mode BatchNorm: per step t,
+    pixel BCE, IoU of (h > 0.5) with (ground truth > 0.5), recall of the ground truth, and the
+    share of the heuristic's mass on obstacles (the safety the paper's D1 judges)."""
+    h = train.generate(state, batch["map"], batch["state"], key)  # [T, B, s, s, 1]
+    gt, occ = batch["heuristic"][None] > 0.5, batch["map"][None] > 0.5
+    p = jnp.clip(h, 1e-6, 1 - 1e-6)
+    y = batch["heuristic"][None]
+    bce = -(y * jnp.log(p) + (1 - y) * jnp.log(1 - p)).mean(axis=(1, 2, 3, 4))
+    pos = h > 0.5
+    ax = (2, 3, 4)
+    inter, union = (pos & gt).sum(ax), (pos | gt).sum(ax)
+    iou = (inter / jnp.maximum(union, 1)).mean(1)
+    recall = (inter / jnp.maximum(gt.sum(ax), 1)).mean(1)
+    on_obst = ((h * occ).sum(ax) / jnp.maximum(h.sum(ax), 1e-6)).mean(1)
+    return dict(bce_t=bce, iou_t=iou, recall_t=recall, on_obstacles_t=on_obst)
+
+
+_eval_jit = jax.jit(_eval_fn)
+
+
+def _held_out(d: dict, n: int, radius: float) -> dict:
+    """The first ``n`` problems of a fixed shuffle of ``d``, as one batch (numpy)."""
+    n = min(n, len(d["start"]))
+    return next(data_lib.batches(d, jax.random.key(12345), n, disk_radius=radius))
+
+
+def _resolved(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, manifest) -> dict:
+    return dict(
+        run=dataclasses.asdict(run),
+        model=model.to_json(),
+        hyper={k: float(v) for k, v in dataclasses.asdict(hyper).items()},
+        data=dict(dir=str(Path(data_dir).absolute()), name=manifest["config"]["name"],
+                  seed=manifest["seed"], resolution=manifest["resolution"]),
+    )
+
+
+def _check_same_run(old: dict, new: dict, path: Path) -> None:
+    """A resumed run must be the run that was started (only ``run.steps`` may grow)."""
+    diff = []
+    for sec in ("run", "model", "hyper", "data"):
+        for k in sorted(set(old.get(sec, {})) | set(new[sec])):
+            if sec == "run" and k == "steps":
+                continue
+            a, b = old.get(sec, {}).get(k), new[sec].get(k)
+            if a != b and not (isinstance(a, float) and isinstance(b, float)
+                               and np.float32(a) == np.float32(b)):
+                diff.append(f"{sec}.{k}: {a!r} in the run, {b!r} now")
+    if diff:
+        raise ValueError(f"{path}: --resume with other settings than the run was started with ("
+                         + "; ".join(diff) + "); start a new --out instead")
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drop the lines a killed run logged after its last checkpoint (atomically)."""
+    if not path.exists():
+        return
+    keep = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["step"] <= step]
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write("".join(ln + "\n" for ln in keep))
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+
+
+def _record(step: int, kind: str, m: dict) -> dict:
+    rec = {"step": step, "kind": kind}
+    for k, v in m.items():
+        v = np.asarray(v)
+        rec[k] = json_float(v) if v.ndim == 0 else [json_float(x) for x in v.ravel()]
+    return rec
+
+
+def _save_figure(path: Path, state: TrainState, ev: dict, key, step: int) -> None:
+    from rgm_jax import viz
+
+    n = min(4, ev["map"].shape[0])
+    h = np.asarray(train.generate(state, ev["map"][:n], ev["state"][:n], key))[..., 0]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    viz.save_recurrent_figure(tmp, ev["map"][:n, ..., 0], ev["state"][:n], h,
+                              ev["heuristic"][:n, ..., 0], title=f"step {step}")
+    os.replace(tmp, path)
+
+
+def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
+        resume: bool = False, progress: bool = True) -> dict:
+    """Train ``model`` on the train split of ``data_dir`` for ``run.steps`` steps into ``out``.
+
+    Returns ``{"state", "step", "metrics" (last train record), "eval" (last eval record),
+    "samples_per_s"}``. Raises ValueError for a dataset or a resume that does not match,
+    ``NonFiniteLoss`` (after saving the last good state) when a loss is NaN or inf.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    man_path = Path(data_dir) / "manifest.json"
+    if not man_path.exists():
+        raise FileNotFoundError(f"{man_path}: no dataset here (build one: rgm-jax data build)")
+    manifest = json.loads(man_path.read_text())
+    train_fams = tuple(manifest["config"]["split"]["train"])
+    d_train = data_lib.load(data_dir, "train")
+    check_data(d_train, model, data_dir)
+    try:
+        d_eval = data_lib.load(data_dir, "test", families=train_fams)
+    except ValueError:  # no held-out problems of the training families: watch training ones
+        d_eval = d_train
+    if run.batch_size > len(d_train["start"]):
+        raise ValueError(f"batch_size={run.batch_size} exceeds the {len(d_train['start'])} "
+                         f"training problems in {data_dir}")
+
+    resolved = _resolved(run, model, hyper, data_dir, manifest)
+    cfg_path = out / "config.json"
+    if cfg_path.exists():
+        if not resume:
+            raise ValueError(f"{out}: already holds a run; pass --resume to continue it or "
+                             "choose a new --out")
+        _check_same_run(json.loads(cfg_path.read_text()), resolved, out)
+    elif resume:
+        raise FileNotFoundError(f"{cfg_path}: no run to resume here")
+    write_json_atomic(cfg_path, resolved)
+
+    k_init, k_data, k_eval = jax.random.split(jax.random.key(run.seed), 3)
+    ck = Checkpoints(out / "checkpoints", keep=run.keep)
+    if resume and ck.latest_step() is not None:
+        state, _ = ck.restore()
+    else:
+        state = train.init_state(k_init, model, hyper)
+    start = int(state.step)
+    metrics_path = out / "metrics.jsonl"
+    _truncate_metrics(metrics_path, start)
+    ev = _held_out(d_eval, run.eval_problems, run.disk_radius)
+    it = data_lib.batches(d_train, k_data, run.batch_size, disk_radius=run.disk_radius,
+                          start=start)
+    bar = tqdm(total=run.steps, initial=start, desc=f"train {model.name}", disable=not progress)
+    last, last_eval, rate = {}, {}, float("nan")
+    n_timed, t_timed = 0, 0.0
+    try:
+        with open(metrics_path, "a") as log:
+            for step in range(start + 1, run.steps + 1):
+                batch = next(it)
+                t0 = time.perf_counter()
+                state, m = train.guarded_step_jit(state, batch)
+                m = jax.device_get(m)
+                # Samples/s of the steps alone, after this process's first (the compile).
+                if step > start + 1:
+                    n_timed, t_timed = n_timed + 1, t_timed + time.perf_counter() - t0
+                    rate = n_timed * run.batch_size / t_timed
+                if not m["finite"].all():
+                    bad = [k for k, f in zip(train.GUARDED, m["finite"], strict=True) if not f]
+                    where = ck.save(state, run=resolved["run"])
+                    raise NonFiniteLoss(
+                        f"step {step}: {bad[0]} = {float(m[bad[0]])} (not finite; also "
+                        f"{bad[1:] or 'nothing else'}); saved the last good state (step "
+                        f"{int(state.step)}) to {where}")
+                last = _record(step, "train", {k: v for k, v in m.items() if k != "finite"})
+                log.write(json.dumps(last) + "\n")
+                if step % run.eval_every == 0 or step == run.steps:
+                    last_eval = _record(step, "eval", _eval_jit(state, ev, k_eval))
+                    log.write(json.dumps(last_eval) + "\n")
+                log.flush()
+                if step % run.figure_every == 0 or step == run.steps:
+                    _save_figure(out / "figures" / f"step_{step:06d}.png", state, ev, k_eval,
+                                 step)
+                if step % run.save_every == 0 or step == run.steps:
+                    ck.save(state, run=resolved["run"])
+                bar.update(1)
+                bar.set_postfix(g=f"{m['g_loss']:.3f}", d1=f"{m['d1_loss']:.3f}",
+                                d2=f"{m['d2_loss']:.3f}", px=f"{m['pixel']:.3f}",
+                                sps=f"{rate:.1f}")
+    except KeyboardInterrupt:
+        try:
+            saved = f"saved {ck.save(state, run=resolved['run'])}"
+        except RuntimeError:  # interrupted inside a step: its input buffers were donated
+            saved = f"the last checkpoint is step {ck.latest_step()}"
+        raise KeyboardInterrupt(f"interrupted at step {start + bar.n - bar.initial}; {saved}; "
+                                "continue with --resume") from None
+    finally:
+        bar.close()
+        ck.close()
+    return dict(state=state, step=int(state.step), metrics=last, eval=last_eval,
+                samples_per_s=rate)

@@ -1,0 +1,167 @@
+"""The training run on the tiny preset: resume bit for bit, NaN stop, mismatched data, CLI."""
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from rgm_jax import checkpoint, data, train, train_loop
+from rgm_jax.cli import main, resolve_train_config
+
+MODEL = train.PRESETS["tiny"]
+S = MODEL.size
+RUN = train_loop.RunConfig(steps=6, batch_size=4, save_every=3, eval_every=3, figure_every=6,
+                           eval_problems=4, disk_radius=1.5)
+HYPER = train.Hyper(pixel_weight=1.0)
+
+
+def _write_dataset(root, cfg=data.PRESETS["tiny"], P=12):
+    """A dataset in the builder's format without planning: random maps, a straight band from
+    start to goal as the ground truth (the loop must not care where the labels came from)."""
+    rng = np.random.default_rng(0)
+    shards = []
+    for split, fam in (("train", "bugtrap"), ("test", "bugtrap")):
+        occ = rng.random((P, S, S)) > 0.85
+        start = rng.uniform(2, S - 2, (P, 2)).astype(np.float32)
+        goal = rng.uniform(2, S - 2, (P, 2)).astype(np.float32)
+        t = np.linspace(0, 1, 64)[None, :, None]
+        pts = np.clip((start[:, None] + t * (goal - start)[:, None]).astype(int), 0, S - 1)
+        heur = np.zeros((P, S, S), np.uint8)
+        for p in range(P):
+            heur[p, pts[p, :, 1], pts[p, :, 0]] = 255
+        heur[occ] = 0
+        arrays = dict(maps=occ, maps_model=occ, map_index=np.arange(P, dtype=np.int32),
+                      start=start, goal=goal, heuristic=heur, quality=np.ones(P, np.float32))
+        f = f"{split}-{fam}-0000.npz"
+        shards.append(dict(file=f, split=split, family=fam, maps=[0, P], problems=P, kept=P,
+                           dropped=0, dropped_quality=[],
+                           sha256=data._write_npz_atomic(root / f, arrays)))
+    data._write_manifest(root / "manifest.json", cfg, shards, complete=True)
+    return root
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return _write_dataset(tmp_path_factory.mktemp("fake"))
+
+
+@pytest.fixture(scope="module")
+def full_run(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "full"
+    res = train_loop.fit(RUN, MODEL, HYPER, dataset, out, progress=False)
+    return out, res
+
+
+def _lines(path, kind="train"):
+    return [r for r in map(json.loads, path.read_text().splitlines()) if r["kind"] == kind]
+
+
+def _leaves(state):
+    st = state.replace(key=jax.random.key_data(state.key))
+    return [np.asarray(x) for x in jax.tree.leaves(st)]
+
+
+def test_run_writes_its_files(full_run):
+    out, res = full_run
+    assert res["step"] == 6 and int(res["state"].step) == 6
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["model"] == MODEL.to_json() and cfg["run"]["steps"] == 6
+    assert [r["step"] for r in _lines(out / "metrics.jsonl")] == list(range(1, 7))
+    ev = _lines(out / "metrics.jsonl", "eval")
+    assert [r["step"] for r in ev] == [3, 6] and len(ev[-1]["iou_t"]) == MODEL.T
+    assert all(0 <= v <= 1 for v in ev[-1]["iou_t"] + ev[-1]["recall_t"])
+    assert (out / "figures" / "step_000006.png").read_bytes()[:4] == b"\x89PNG"
+    with checkpoint.Checkpoints(out / "checkpoints") as ck:
+        assert ck.steps() == [3, 6]
+    loaded, meta = checkpoint.load(out)
+    assert loaded.config == MODEL and meta["step"] == 6
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(loaded), _leaves(res["state"]),
+                                                    strict=True))
+
+
+def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp_path):
+    st = full_run[1]["state"]
+    with checkpoint.Checkpoints(tmp_path) as ck:
+        ck.save(st, optimizer=False)
+    got, meta = checkpoint.load(tmp_path)
+    assert meta["optimizer"] is False and int(got.step) == 6
+    assert jax.tree.structure(got) == jax.tree.structure(st)
+    same = ("g_params", "g_stats", "d1_params", "d2_params", "hyper")
+    for name in same:
+        for a, b in zip(jax.tree.leaves(getattr(got, name)), jax.tree.leaves(getattr(st, name)),
+                        strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+    assert all(not np.asarray(x).any() for x in jax.tree.leaves(got.g_opt))  # fresh moments
+    full = sum(p.stat().st_size for p in (full_run[0] / "checkpoints" / "6").rglob("*")
+               if p.is_file())
+    slim = sum(p.stat().st_size for p in tmp_path.rglob("*") if p.is_file())
+    assert slim < 0.6 * full
+
+
+def test_resume_repeats_the_uninterrupted_run_bit_for_bit(dataset, full_run, tmp_path):
+    full, res = full_run
+    out = tmp_path / "resumed"
+    train_loop.fit(RUN.__class__(**{**RUN.__dict__, "steps": 4}), MODEL, HYPER, dataset, out,
+                   progress=False)
+    # Killed after step 4 was logged but before it was saved: only step 3 survives.
+    shutil.rmtree(out / "checkpoints" / "4")
+    with pytest.raises(ValueError, match="already holds a run"):
+        train_loop.fit(RUN, MODEL, HYPER, dataset, out, progress=False)
+    with pytest.raises(ValueError, match="hyper.lr_g"):
+        train_loop.fit(RUN, MODEL, HYPER.replace(lr_g=1e-3), dataset, out, resume=True,
+                       progress=False)
+    again = train_loop.fit(RUN, MODEL, HYPER, dataset, out, resume=True, progress=False)
+    assert again["step"] == 6
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(again["state"]),
+                                                    _leaves(res["state"]), strict=True))
+    assert _lines(out / "metrics.jsonl") == _lines(full / "metrics.jsonl")
+    assert _lines(out / "metrics.jsonl", "eval") == _lines(full / "metrics.jsonl", "eval")
+
+
+def test_nan_loss_stops_after_saving_the_last_good_state(dataset, tmp_path, monkeypatch):
+    real = data.batches
+
+    def poisoned(*a, **kw):
+        for i, b in enumerate(real(*a, **kw), start=kw.get("start", 0) + 1):
+            if i == 3:
+                b = {**b, "heuristic": np.full_like(b["heuristic"], np.nan)}
+            yield b
+
+    monkeypatch.setattr(train_loop.data_lib, "batches", poisoned)
+    out = tmp_path / "nan"
+    with pytest.raises(train_loop.NonFiniteLoss, match=r"step 3: g_loss = nan.*step 2"):
+        train_loop.fit(RUN, MODEL, HYPER, dataset, out, progress=False)
+    st, meta = checkpoint.load(out)
+    assert meta["step"] == int(st.step) == 2
+    assert all(np.isfinite(x).all() for x in _leaves(st))
+    assert [r["step"] for r in _lines(out / "metrics.jsonl")] == [1, 2]
+
+
+def test_data_that_does_not_fit_the_model_is_refused(dataset, tmp_path):
+    import dataclasses
+
+    big = dataclasses.replace(MODEL, size=64)
+    with pytest.raises(ValueError, match="model resolution 32 x 32.*64 x 64"):
+        train_loop.fit(RUN, big, HYPER, dataset, tmp_path / "x", progress=False)
+    assert not (tmp_path / "x").exists()  # refused before anything was written
+    with pytest.raises(FileNotFoundError, match="no dataset"):
+        train_loop.fit(RUN, MODEL, HYPER, tmp_path, tmp_path / "y", progress=False)
+    with pytest.raises(FileNotFoundError, match="no run to resume"):
+        train_loop.fit(RUN, MODEL, HYPER, dataset, tmp_path / "z", resume=True, progress=False)
+
+
+def test_cli_settings_reach_the_right_config():
+    run, model, hyper = resolve_train_config(
+        "tiny", [("lr_g", 1), ("saturating", False), ("enc_widths", [4, 4, 4]),
+                 ("eval_every", 7)], steps=9, batch_size=None)
+    assert hyper.lr_g == 1.0 and isinstance(hyper.lr_g, float)
+    assert model.saturating is False and model.enc_widths == (4, 4, 4)
+    assert run.eval_every == 7 and run.steps == 9 and run.batch_size == 4
+    with pytest.raises(ValueError, match="no run, model or hyperparameter field 'lr'"):
+        resolve_train_config("tiny", [("lr", 1e-3)])
+    with pytest.raises(ValueError, match="saturating=1: expected a bool"):
+        resolve_train_config("tiny", [("saturating", 1)])
+    assert main(["train", "--preset", "tiny", "--data", "/nonexistent", "--out", "/tmp/x",
+                 "--no-progress"]) == 2
