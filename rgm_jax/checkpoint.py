@@ -118,3 +118,25 @@ def load(path: str | os.PathLike, step: int | None = None) -> tuple[TrainState, 
             with Checkpoints(d) as ck:
                 return ck.restore(step)
     raise FileNotFoundError(f"{path}: no orbax checkpoint steps here or under checkpoints/")
+
+
+def export(run_dir: str | os.PathLike, dest: str | os.PathLike, step: int | None = None,
+           **extra) -> Path:
+    """Ship a run's model: its checkpoint at ``step`` (default: the latest) without the Adam
+    states into ``dest/<step>/``, and the run's ``config.json`` and ``metrics.jsonl`` beside
+    it. ``dest`` must not exist yet (nothing is overwritten). Returns ``dest``."""
+    import shutil
+
+    run_dir, dest = Path(run_dir), Path(dest)
+    if dest.exists():
+        raise FileExistsError(f"{dest}: already exists; export into a new directory")
+    state, meta = load(run_dir, step)
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    with Checkpoints(tmp) as ck:
+        ck.save(state, optimizer=False, run=meta.get("run"), **extra)
+    for f in ("config.json", "metrics.jsonl"):
+        if (run_dir / f).exists():
+            shutil.copy2(run_dir / f, tmp / f)
+    os.replace(tmp, dest)
+    return dest

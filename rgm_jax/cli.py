@@ -183,6 +183,36 @@ def cmd_train(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval(a: argparse.Namespace) -> int:
+    import jax
+
+    from rgm_jax import checkpoint, eval_suite, evaluate
+    from rgm_jax.io_utils import write_json_atomic
+
+    state, meta = checkpoint.load(a.checkpoint)
+    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
+                              heuristic_prob=a.heuristic_prob)
+    sets = eval_suite.dataset_sets(a.data, a.per_family) if a.data else {}
+    if a.mpd:
+        sets |= eval_suite.mpd_sets(a.mpd, a.per_family, jax.random.key(a.seed),
+                                    state.config.size)
+    if not sets:
+        raise ValueError("nothing to evaluate: pass --data and/or --mpd")
+    radius = (meta.get("run") or {}).get("disk_radius", 2.0)
+    summ, _ = eval_suite.run(state, sets, cfg, disk_radius=radius, progress=not a.no_progress)
+    summ["checkpoint"] = dict(path=str(a.checkpoint), step=meta["step"],
+                              model=meta["model"]["name"])
+    out = Path(a.out)
+    write_json_atomic(out / "eval.json", summ)
+    (out / "eval.md").write_text(eval_suite.markdown(summ))
+    for g, r in summ["groups"].items():
+        fs, ns = r["first_solution_speedup"], r["near_optimal_speedup"]
+        print(f"{g}: HRRT* / RRT* iterations, first solution x{fs['median']}, within 5 % "
+              f"x{ns['median']}; safe and connected {r['heuristic']['safe_and_connected']:.2f}")
+    print(f"wrote {out}/eval.json and eval.md")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from rgm_jax.planner.config import ALGORITHMS
 
@@ -229,6 +259,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(fn=cmd_train)
+
+    ev = sub.add_parser("eval", help="heuristic quality and HRRT* vs RRT* on test problems")
+    ev.add_argument("--checkpoint", required=True, help="a run or checkpoint directory")
+    ev.add_argument("--data", help="dataset directory: its test split, every family")
+    ev.add_argument("--mpd", help="directory of MPD .npz files (their test split)")
+    ev.add_argument("--out", required=True)
+    ev.add_argument("--per-family", type=int, default=32)
+    ev.add_argument("--seeds", type=int, default=8)
+    ev.add_argument("--iterations", type=int, default=4000)
+    ev.add_argument("--heuristic-prob", type=float, default=0.6)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--no-progress", action="store_true")
+    ev.set_defaults(fn=cmd_eval)
 
     be = sub.add_parser("bench", help="benchmarks")
     bsub = be.add_subparsers(dest="what", required=True)

@@ -26,6 +26,8 @@ def _write_dataset(root, cfg=data.PRESETS["tiny"], P=12):
         occ = rng.random((P, S, S)) > 0.85
         start = rng.uniform(2, S - 2, (P, 2)).astype(np.float32)
         goal = rng.uniform(2, S - 2, (P, 2)).astype(np.float32)
+        for p in (start, goal):  # starts and goals in free cells, as the builder's are
+            occ[np.arange(P), p[:, 1].astype(int), p[:, 0].astype(int)] = False
         t = np.linspace(0, 1, 64)[None, :, None]
         pts = np.clip((start[:, None] + t * (goal - start)[:, None]).astype(int), 0, S - 1)
         heur = np.zeros((P, S, S), np.uint8)
@@ -83,9 +85,11 @@ def test_run_writes_its_files(full_run):
 
 def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp_path):
     st = full_run[1]["state"]
-    with checkpoint.Checkpoints(tmp_path) as ck:
-        ck.save(st, optimizer=False)
-    got, meta = checkpoint.load(tmp_path)
+    ship = checkpoint.export(full_run[0], tmp_path / "ship")
+    assert (ship / "config.json").exists() and (ship / "metrics.jsonl").exists()
+    with pytest.raises(FileExistsError):
+        checkpoint.export(full_run[0], ship)
+    got, meta = checkpoint.load(ship)
     assert meta["optimizer"] is False and int(got.step) == 6
     assert jax.tree.structure(got) == jax.tree.structure(st)
     same = ("g_params", "g_stats", "d1_params", "d2_params", "hyper")
@@ -96,7 +100,7 @@ def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp
     assert all(not np.asarray(x).any() for x in jax.tree.leaves(got.g_opt))  # fresh moments
     full = sum(p.stat().st_size for p in (full_run[0] / "checkpoints" / "6").rglob("*")
                if p.is_file())
-    slim = sum(p.stat().st_size for p in tmp_path.rglob("*") if p.is_file())
+    slim = sum(p.stat().st_size for p in (ship / "6").rglob("*") if p.is_file())
     assert slim < 0.6 * full
 
 
@@ -165,3 +169,19 @@ def test_cli_settings_reach_the_right_config():
         resolve_train_config("tiny", [("saturating", 1)])
     assert main(["train", "--preset", "tiny", "--data", "/nonexistent", "--out", "/tmp/x",
                  "--no-progress"]) == 2
+
+
+def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
+    out = tmp_path / "eval"
+    assert main(["eval", "--checkpoint", str(full_run[0]), "--data", str(dataset), "--out",
+                 str(out), "--per-family", "3", "--seeds", "2", "--iterations", "300",
+                 "--no-progress"]) == 0
+    summ = json.loads((out / "eval.json").read_text())
+    fam = summ["families"]["bugtrap"]
+    assert fam["problems"] == 3 and fam["group"] == "seen" and set(summ["groups"]) == {"seen"}
+    assert set(fam["methods"]) == {"rrt_star", "hrrt_star", "hrrt_star_oracle",
+                                   "informed_rrt_star", "hrrt_star_informed"}
+    assert fam["oracle_heuristic"]["iou"] == 1.0  # the oracle is the ground truth itself
+    assert 0 <= fam["heuristic"]["safe"] <= 1
+    assert summ["groups"]["seen"]["first_solution_speedup"]["problems"] <= 3
+    assert "| bugtrap | 3 |" in (out / "eval.md").read_text()

@@ -1,0 +1,249 @@
+"""Benchmark the model presets' train step: params, FLOPs, compile and step time, memory, sweeps.
+
+    python experiments/bench_model.py [--presets tiny,small,paper] [--batch 8] [--steps 5]
+        [--sweep-k 4] [--no-sweep-for paper] [--quick] [--out experiments/results]
+
+Each preset runs in a fresh subprocess (``--one PRESET``, printing one JSON line), so its peak
+RSS (``ru_maxrss`` is monotone) and device memory are its own. Per preset: G/D1/D2 parameters;
+XLA's cost analysis of the compiled ``train_step_jit``; lower + compile time; the median step
+time after one warm-up; the FLOP rate against a float32 2048^2 ``jnp.dot`` in the same process;
+a K-member ``sweep_step`` (K ``lr_g`` values) against K sequential steps (skipped for
+``--no-sweep-for`` and when one step takes over ``--sweep-max-step-s``). Synthetic batch.
+Writes ``model_bench.json`` and ``.md`` (``--quick``: to a temp folder unless ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+MARK = "MODEL_BENCH_JSON "  # the child's result line on stdout
+MATMUL_N = 2048
+RESULTS = Path(__file__).parent / "results"
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KB on Linux
+
+
+def _synthetic_batch(B: int, s: int, seed: int = 0) -> dict:
+    """Random occupancy, a 3 x 3 start and goal square, a diagonal band heuristic on free cells."""
+    rng = np.random.default_rng(seed)
+    occ = (rng.random((B, s, s, 1)) < 0.2).astype(np.float32)
+    q = np.zeros((B, s, s, 2), np.float32)
+    q[:, 3:6, 3:6, 0] = 1
+    q[:, -6:-3, -6:-3, 1] = 1
+    i = np.arange(s)
+    band = (np.abs(i[:, None] - i[None, :]) <= 2).astype(np.float32)[None, :, :, None]
+    return dict(map=occ, state=q, heuristic=band * (1 - occ))
+
+
+def _cost(lowered_or_compiled) -> dict:
+    ca = lowered_or_compiled.cost_analysis()
+    if isinstance(ca, list | tuple):  # older jax: one dict per computation
+        ca = ca[0] if ca else {}
+    return {k: float(ca[k]) if ca and k in ca else None for k in ("flops", "bytes accessed")}
+
+
+def _memory_stats(dev) -> dict | None:
+    ms = dev.memory_stats()  # None on CPU
+    return {k: int(v) for k, v in ms.items()} if ms else None
+
+
+def _matmul_rate(reps: int) -> dict:
+    """The reference: a jitted float32 ``jnp.dot`` of two n x n matrices (2 n^3 FLOPs)."""
+    import jax
+    import jax.numpy as jnp
+
+    ka, kb = jax.random.split(jax.random.key(0))
+    a = jax.random.normal(ka, (MATMUL_N, MATMUL_N), jnp.float32)
+    b = jax.random.normal(kb, (MATMUL_N, MATMUL_N), jnp.float32)
+    dot = jax.jit(jnp.dot)
+    ts = []
+    for _ in range(reps + 1):  # the first one compiles and warms up
+        t = time.perf_counter()
+        dot(a, b).block_until_ready()
+        ts.append(time.perf_counter() - t)
+    t = float(np.median(ts[1:]))
+    return dict(n=MATMUL_N, median_s=t, flops_per_s=2 * MATMUL_N**3 / t)
+
+
+def _compile_and_time(fn, state, batch, steps: int) -> dict:
+    """Lower + compile (timed apart), XLA's cost analysis, then one warm-up step and ``steps``
+    timed ones through the compiled executable (the state is donated and threaded on)."""
+    import jax
+
+    t0 = time.perf_counter()
+    lowered = fn.lower(state, batch)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    cost, ts = _cost(compiled), []
+    for _ in range(steps + 1):
+        t = time.perf_counter()
+        state, m = compiled(state, batch)
+        jax.block_until_ready((state, m))
+        ts.append(time.perf_counter() - t)
+    return dict(
+        flops_per_step=cost["flops"],
+        flops_per_step_unoptimized_hlo=_cost(lowered)["flops"],  # a cross-check
+        bytes_accessed_per_step=cost["bytes accessed"],
+        hlo_while_loops=compiled.as_text().count(" while("),  # threefry's; the scan is unrolled
+        compile=dict(lower_s=t1 - t0, compile_s=t2 - t1, total_s=t2 - t0),
+        warmup_step_s=ts[0],
+        step_s=float(np.median(ts[1:])),
+    )
+
+
+def bench_one(name: str, a) -> dict:
+    """The child process's work on one preset: the single step, then (unless skipped) the
+    K-member sweep against K sequential single steps."""
+    import jax
+    import jax.numpy as jnp
+
+    from rgm_jax import train
+
+    dev, B, K = jax.devices()[0], a.batch, a.sweep_k
+    mm = _matmul_rate(3 if a.quick else 10)
+    rss0 = _peak_rss_mb()
+    cfg = train.PRESETS[name]
+    batch = {k: jnp.asarray(v) for k, v in _synthetic_batch(B, cfg.size).items()}
+    state = train.init_state(jax.random.key(0), cfg)
+    params = {n: train.param_count(getattr(state, f"{n}_params")) for n in ("g", "d1", "d2")}
+    r = _compile_and_time(train.train_step_jit, state, batch, a.steps)  # donates state
+    step_s = r["step_s"]
+    rate = r["flops_per_step"] / step_s if r["flops_per_step"] else None
+    r = dict(
+        preset=name,
+        config=cfg.to_json(),
+        batch=B,
+        params=dict(params, total=sum(params.values())),
+        **r,
+        samples_per_s=B / step_s,
+        achieved_flops_per_s=rate,
+        matmul=mm,
+        achieved_over_matmul=rate / mm["flops_per_s"] if rate else None,
+        peak_rss_mb_before=rss0,  # the interpreter, jax and the matmul reference alone
+        peak_rss_mb_single=_peak_rss_mb(),
+        memory_stats_single=_memory_stats(dev),
+    )
+    why = None
+    if name in a.no_sweep_for.split(","):
+        why = "skipped: --no-sweep-for"
+    elif K < 2:
+        why = "skipped: --sweep-k < 2"
+    elif step_s > a.sweep_max_step_s:
+        why = f"skipped: single step {step_s:.1f} s > {a.sweep_max_step_s:g} s"
+    if why:
+        r["sweep"] = dict(k=K, status=why)
+    else:
+        hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
+        sw = _compile_and_time(
+            train.sweep_step, train.init_sweep(jax.random.key(1), cfg, hypers), batch, a.steps
+        )
+        rate, seq = K * B / sw["step_s"], K * B / (K * step_s)
+        r["sweep"] = dict(k=K, status="ok", lr_g=[float(x) for x in hypers.lr_g], **sw)
+        r["sweep"].update(
+            samples_per_s=rate, sequential_samples_per_s=seq, sweep_over_sequential=rate / seq
+        )
+    r["peak_rss_mb"] = _peak_rss_mb()
+    r["memory_stats"] = _memory_stats(dev)
+    r["machine"] = dict(
+        device_kind=dev.device_kind,
+        platform=dev.platform,
+        devices=jax.device_count(),
+        jax=jax.__version__,
+        cpu_count=os.cpu_count(),
+        cpu_affinity=len(os.sched_getaffinity(0)),
+        host=platform.platform(),
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
+    )
+    return r
+
+
+def _f(v, fmt="{:.3g}", scale=1.0) -> str:
+    return "n/a" if v is None else fmt.format(v * scale)
+
+
+def write_md(path: Path, d: dict) -> None:
+    rows = [r for r in d["presets"].values() if "error" not in r]
+    m = rows[0]["machine"] if rows else {}
+    lines = [
+        "# Model train-step speed\n",
+        f"{d['date']}, {m.get('device_kind')} ({m.get('cpu_affinity')} cores), jax {m.get('jax')};"
+        f" batch {d['batch']}, median of {d['steps']} steps after a warm-up, a process per preset."
+        f" FLOPs: XLA cost analysis; matmul: float32 {MATMUL_N}^2 `jnp.dot`; seq: K single steps\n",
+        "| preset | params G / D1 / D2 | GFLOP/step | compile s | step s | samples/s | peak RSS "
+        "MB | GFLOP/s | matmul GFLOP/s | / matmul | sweep K | sweep samples/s | sweep / seq |",
+        "|---|---|" + "---:|" * 11,
+    ]
+    for r in rows:
+        p, sw = r["params"], r["sweep"]
+        ok = sw["status"] == "ok"
+        sweep = f"{sw['samples_per_s']:.3g} | {sw['sweep_over_sequential']:.2f}x" if ok else None
+        lines.append(
+            f"| {r['preset']} | {p['g']:,} / {p['d1']:,} / {p['d2']:,} "
+            f"| {_f(r['flops_per_step'], '{:.3f}', 1e-9)} | {r['compile']['total_s']:.1f} "
+            f"| {r['step_s']:.3g} | {r['samples_per_s']:.3g} | {r['peak_rss_mb']:.0f} "
+            f"| {_f(r['achieved_flops_per_s'], '{:.3g}', 1e-9)} "
+            f"| {r['matmul']['flops_per_s'] * 1e-9:.0f} "
+            f"| {_f(r['achieved_over_matmul'], '{:.1%}')} | {sw['k']} "
+            f"| {sweep or 'n/a | ' + sw['status']} |"
+        )
+    lines += [f"\n{n}: {r['error']}" for n, r in d["presets"].items() if "error" in r]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main(argv=None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", help="comma-separated (default: tiny,small,paper; quick: tiny)")
+    ap.add_argument("--batch", type=int, help="default 8 (quick: 2)")
+    ap.add_argument("--steps", type=int, help="timed steps after one warm-up (default 5; quick 2)")
+    ap.add_argument("--sweep-k", type=int, help="sweep members (default 4; quick 2)")
+    ap.add_argument("--no-sweep-for", default="", help="comma-separated presets without a sweep")
+    ap.add_argument("--sweep-max-step-s", type=float, default=20.0)
+    ap.add_argument("--quick", action="store_true", help="smoke run: tiny, batch 2, 2 steps")
+    ap.add_argument("--out", type=Path, help="default experiments/results (quick: a temp dir)")
+    ap.add_argument("--one", metavar="PRESET", help=argparse.SUPPRESS)  # the child process
+    a = ap.parse_args(argv)
+    q = a.quick
+    a.batch, a.steps = a.batch or (2 if q else 8), a.steps or (2 if q else 5)
+    a.sweep_k = a.sweep_k if a.sweep_k is not None else (2 if q else 4)
+    if a.one:
+        print(MARK + json.dumps(bench_one(a.one, a)), flush=True)
+        return
+    from rgm_jax.io_utils import write_json_atomic
+
+    presets = (a.presets or ("tiny" if q else "tiny,small,paper")).split(",")
+    out = a.out or (Path(tempfile.gettempdir(), "rgm_model_bench") if q else RESULTS)
+    t0, load0, res = time.perf_counter(), os.getloadavg(), {}
+    for p in presets:  # a fresh process each: its own peak RSS and device memory
+        print(f"[bench_model] {p} ...", file=sys.stderr, flush=True)
+        cmd = [sys.executable, __file__, *argv, "--one", p]
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)  # stderr passes through
+        got = [x[len(MARK) :] for x in proc.stdout.splitlines() if x.startswith(MARK)]
+        res[p] = json.loads(got[-1]) if got else dict(error=f"child exit {proc.returncode}")
+    d = dict(date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"))
+    d.update({k: getattr(a, k) for k in ("batch", "steps", "sweep_k", "quick")})
+    # the load average before the first preset: other work on the machine skews the timings
+    d.update(loadavg_1_5_15_at_start=load0, total_wall_s=time.perf_counter() - t0, presets=res)
+    write_json_atomic(out / "model_bench.json", d)
+    write_md(out / "model_bench.md", d)
+    print((out / "model_bench.md").read_text())
+    print(f"wrote {out}/model_bench.json, model_bench.md in {d['total_wall_s']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,148 @@
+"""The evaluation suite: problem sets per family (the dataset's test split, and MPD), grouped
+into ``seen`` (the training families), ``unseen`` (the others) and ``mpd``, each evaluated with
+``evaluate.evaluate_problems`` and summarised into one JSON-ready dict (``eval.json``).
+
+MPD maps (32 x 32, Neural A*'s) are upsampled x2 (each cell becomes 2 x 2, coordinates
+doubled) so the model and the planner see them at the size of this project's maps; their
+oracle is the near-optimal corridor (eps 0.05) since they carry no rrt50 ground truth.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rgm_jax import data, evaluate, geometry, mapio, problems
+
+
+def dataset_sets(data_dir, per_family: int) -> dict[str, dict]:
+    """family -> {occ [B, H, W] (planning resolution), start, goal [B, 2], oracle [B, s, s],
+    group}: the first ``per_family`` test problems of each family."""
+    man = json.loads((Path(data_dir) / "manifest.json").read_text())
+    seen = set(man["config"]["split"]["train"])
+    fams = sorted({s["family"] for s in man["shards"] if s["split"] == "test"})
+    out = {}
+    for fam in fams:
+        d = data.load(data_dir, "test", families=(fam,))
+        idx = np.arange(min(per_family, len(d["start"])))
+        files = [s for s in man["shards"] if s["split"] == "test" and s["family"] == fam]
+        occ = np.concatenate([_plan_maps(Path(data_dir) / s["file"]) for s in files])[idx]
+        out[fam] = dict(occ=occ, start=d["start"][idx].astype(np.float64),
+                        goal=d["goal"][idx].astype(np.float64),
+                        oracle=d["heuristic"][idx].astype(np.float32) / 255,
+                        group="seen" if fam in seen else "unseen")
+    return out
+
+
+def _plan_maps(shard: Path) -> np.ndarray:
+    with np.load(shard) as z:
+        return z["maps"][z["map_index"]]
+
+
+def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64) -> dict[str, dict]:
+    """``mpd/<name>`` -> the same fields, from the test split of every MPD file in
+    ``mpd_dir``, starts drawn as Neural A* draws them (``problems.mpd_problems``)."""
+    out = {}
+    for f in sorted(Path(mpd_dir).glob("*.npz")):
+        occ = mapio.load_mpd(f, "test")[:per_family]
+        goals = mapio.load_mpd_goals(f, "test")[:per_family]
+        s, g = problems.mpd_problems(occ, goals, jax.random.fold_in(key, len(out)))
+        k = max(1, model_size // occ.shape[-1])
+        occ = occ.repeat(k, axis=1).repeat(k, axis=2)
+        s, g = s * k, g * k
+        oracle = np.stack([geometry.corridor(o, a, b, 0.05)
+                           for o, a, b in zip(occ, s, g, strict=True)]).astype(np.float32)
+        out[f"mpd/{f.stem}"] = dict(occ=occ, start=s, goal=g, oracle=oracle, group="mpd")
+    return out
+
+
+def _concat(results: list[dict]) -> dict:
+    """Problems of several families as one set (runs concatenated along the problem axis)."""
+    cat = lambda xs, ax: np.concatenate(xs, axis=ax)  # noqa: E731
+    out = dict(opt_cost=cat([r["opt_cost"] for r in results], 0),
+               metrics={k: cat([r["metrics"][k] for r in results], 0)
+                        for k in results[0]["metrics"]},
+               runs={m: {k: cat([r["runs"][m][k] for r in results], 1)
+                         for k in results[0]["runs"][m]} for m in results[0]["runs"]})
+    if all("oracle_metrics" in r for r in results):
+        out["oracle_metrics"] = {k: cat([r["oracle_metrics"][k] for r in results], 0)
+                                 for k in results[0]["oracle_metrics"]}
+    return out
+
+
+def run(state, sets: dict[str, dict], cfg: evaluate.EvalConfig, *, disk_radius: float,
+        progress: bool = True) -> tuple[dict, dict]:
+    """Evaluate every set; returns (summary for eval.json, raw per-family results)."""
+    from tqdm import tqdm
+
+    key = jax.random.key(cfg.seed)
+    raw = {}
+    for i, (name, s) in enumerate(tqdm(sets.items(), desc="eval", disable=not progress)):
+        raw[name] = evaluate.evaluate_problems(state, s["occ"], s["start"], s["goal"],
+                                               jax.random.fold_in(key, i),
+                                               oracle_BxSxS=s["oracle"],
+                                               disk_radius=disk_radius, cfg=cfg)
+    k_sum = jax.random.fold_in(key, 1 << 20)
+    families = {n: evaluate.summarise(r, k_sum, cfg) | {"group": sets[n]["group"]}
+                for n, r in raw.items()}
+    groups = {}
+    for g in ("seen", "unseen", "mpd"):
+        members = [raw[n] for n in raw if sets[n]["group"] == g]
+        if members:
+            summ = evaluate.summarise(_concat(members), k_sum, cfg)
+            hr = summ["methods"].get("hrrt_star", {})
+            groups[g] = dict(first_solution_speedup=hr.get("first_solution_speedup"),
+                             near_optimal_speedup=hr.get("near_optimal_speedup"), **summ)
+    return _json_safe(dict(config=cfg.__dict__, groups=groups, families=families)), raw
+
+
+def _json_safe(x):
+    """JSON has no inf: +-inf -> "inf" / "-inf" (a speedup of "inf": only the new method got
+    there), nan -> None; numpy scalars -> Python, tuples -> lists."""
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    return x
+
+
+def _fmt(sp) -> str:
+    if not sp or sp.get("median") is None:
+        return "n/a"
+    lo, hi = sp["ci95"]
+    f = lambda v: v if isinstance(v, str) else f"{v:.2f}"  # noqa: E731
+    return f"{f(sp['median'])} [{f(lo)}, {f(hi)}]"
+
+
+def markdown(summ: dict) -> str:
+    """Tables of an eval summary: per group, then per family."""
+    cfg = summ["config"]
+    lines = [f"Seeds {cfg['seeds']} per problem and method, {cfg['iterations']} iterations, "
+             f"heuristic_prob {cfg['heuristic_prob']}; speedup = median over problems of "
+             "(median RRT* iterations / median iterations of the method), 95 % bootstrap "
+             "interval.", ""]
+    for title, rows in (("Groups", summ["groups"]), ("Families", summ["families"])):
+        lines += [f"## {title}", "", "| set | problems | safe | connected | IoU | area | "
+                  "HRRT* first | HRRT* 5 % | oracle first | oracle 5 % | informed 5 % |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for name, r in rows.items():
+            h, m = r["heuristic"], r["methods"]
+            sp = lambda k, f, m=m: _fmt(m.get(k, {}).get(f))  # noqa: E731
+            lines.append(
+                f"| {name} | {r['problems']} | {h['safe']:.2f} | {h['connected']:.2f} | "
+                f"{h.get('iou', float('nan')):.2f} | {h['area_ratio']:.2f} | "
+                f"{sp('hrrt_star', 'first_solution_speedup')} | "
+                f"{sp('hrrt_star', 'near_optimal_speedup')} | "
+                f"{sp('hrrt_star_oracle', 'first_solution_speedup')} | "
+                f"{sp('hrrt_star_oracle', 'near_optimal_speedup')} | "
+                f"{sp('informed_rrt_star', 'near_optimal_speedup')} |")
+        lines.append("")
+    return "\n".join(lines)

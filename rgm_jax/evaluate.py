@@ -1,0 +1,223 @@
+"""Evaluation: how good is a heuristic, and how many fewer iterations HRRT* needs with it.
+
+Heuristic quality (``heuristic_metrics``), per problem, with H = {cells with h > threshold}:
+
+- ``mass_on_obstacles``: the share of the heuristic's mass (sum of h) on obstacle cells;
+  ``safe``: no cell of H is an obstacle;
+- ``connected``: H's free cells plus the start and goal cells hold an 8-connected chain from
+  the start cell to the goal cell (``ground_truth.connects``);
+- ``iou``, ``dice``: H against the ground truth's cells > 0.5; ``area_ratio``: |H| / free cells.
+
+Planning (``planning_runs``): S seeds of each of B problems in one ``plan_batch`` call per
+algorithm, with the exact optimum known, so every run reports its first-solution iteration and
+the first iteration within 1, 5 and 10 % of the optimum (never reached: ``inf``).
+``speedup`` is the paper's comparison made a number: per problem, the median over seeds of the
+baseline's iterations over the median of HRRT*'s; over problems, the median of those ratios
+with a bootstrap confidence interval. An *efficient* heuristic (the paper's term, made
+concrete) is safe, connected, and its HRRT* median iterations to within 5 % of the optimum is
+below RRT*'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+from rgm_jax import data, geometry, ground_truth, train
+from rgm_jax.planner import PlannerConfig, plan_batch
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    threshold: float = 0.5  # h > threshold is "in the heuristic"
+    seeds: int = 16  # runs per problem and algorithm (the paper's four-map figure: 120)
+    iterations: int = 4000
+    step: float = 3.0
+    heuristic_prob: float = 0.6  # HRRT* samples the heuristic with this probability
+    target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)
+    n_boot: int = 2000
+    seed: int = 0
+
+
+def predict(state: train.TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
+            disk_radius: float = 2.0, batch: int = 64) -> np.ndarray:
+    """The generator's T outputs ``[T, B, s, s]`` (eval-mode BatchNorm) for maps at the model's
+    resolution, start and goal in model cells."""
+    s = state.config.size
+    occ = np.asarray(maps_BxSxS)
+    if occ.shape[1:] != (s, s):
+        raise ValueError(f"maps_BxSxS must be [B, {s}, {s}] for this model, got {occ.shape}")
+    out = []
+    for i in range(0, len(occ), batch):
+        sl = slice(i, i + batch)
+        q = data.state_images(np.asarray(start_Bx2)[sl], np.asarray(goal_Bx2)[sl], s,
+                              disk_radius)
+        m = occ[sl, ..., None].astype(np.float32)
+        out.append(np.asarray(_generate(state, m, q, jax.random.fold_in(key, i)))[..., 0])
+    return np.concatenate(out, axis=1)
+
+
+_generate = jax.jit(train.generate)
+
+
+def heuristic_metrics(h_BxSxS, occ_BxSxS, start_Bx2, goal_Bx2, gt_BxSxS=None,
+                      threshold: float = 0.5) -> dict[str, np.ndarray]:
+    """Per-problem scores ``[B]`` of heuristics ``h`` in [0, 1] on maps ``occ`` (True =
+    obstacle), start and goal in the same cells; IoU and Dice only with a ground truth."""
+    h = np.asarray(h_BxSxS, np.float32)
+    occ = np.asarray(occ_BxSxS, bool)
+    if h.shape != occ.shape or h.ndim != 3:
+        raise ValueError(f"h_BxSxS {h.shape} and occ_BxSxS {occ.shape} must be equal [B, s, s]")
+    H = h > threshold
+    ax = (1, 2)
+    out = dict(
+        mass_on_obstacles=(h * occ).sum(ax) / np.maximum(h.sum(ax), 1e-12),
+        safe=~(H & occ).any(ax),
+        connected=np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b])
+                            for b in range(len(h))]),
+        area_ratio=H.sum(ax) / np.maximum((~occ).sum(ax), 1),
+    )
+    if gt_BxSxS is not None:
+        G = np.asarray(gt_BxSxS) > 0.5
+        inter = (H & G).sum(ax)
+        out["iou"] = inter / np.maximum((H | G).sum(ax), 1)
+        out["dice"] = 2 * inter / np.maximum(H.sum(ax) + G.sum(ax), 1)
+    return out
+
+
+def optimal_costs(occ_BxHxW, start_Bx2, goal_Bx2) -> np.ndarray:
+    """Exact optimal path lengths ``[B]`` (visibility graph; inf if unreachable)."""
+    return np.array([geometry.optimal_cost(o, s, g)[0]
+                     for o, s, g in zip(occ_BxHxW, start_Bx2, goal_Bx2, strict=True)])
+
+
+def planner_config(algorithm: str, cfg: EvalConfig) -> PlannerConfig:
+    return PlannerConfig(algorithm=algorithm, iterations=cfg.iterations,
+                         max_nodes=cfg.iterations + 1, step=cfg.step,
+                         heuristic_prob=cfg.heuristic_prob, target_ratios=cfg.target_ratios,
+                         keep_tree=False, max_path=2)
+
+
+def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algorithm: str,
+                  cfg: EvalConfig, key: jax.Array) -> dict[str, np.ndarray]:
+    """``cfg.seeds`` runs of ``algorithm`` on each problem: ``[S, B]`` arrays ``first_iter``
+    (inf: no path), ``first_cost``, ``final_cost``, ``success`` and ``hit_<r>`` (iterations to
+    cost <= r x optimum, inf: never) for each target ratio. The keys depend only on ``key``,
+    so two algorithms given the same key see the same seeds."""
+    B = len(occ_BxHxW)
+    keys = jax.random.split(key, (cfg.seeds, B))
+    pc = planner_config(algorithm, cfg)
+    heur = heuristic_BxHxW if pc.uses_heuristic else None
+    r = jax.device_get(plan_batch(occ_BxHxW, start_Bx2, goal_Bx2, heur, keys, pc,
+                                  opt_cost_B=np.asarray(opt_B, np.float32)))
+    never = lambda it: np.where(np.asarray(it) < 0, np.inf, np.asarray(it, np.float64))  # noqa: E731
+    out = dict(first_iter=never(r.first_iter), first_cost=np.asarray(r.first_cost),
+               final_cost=np.asarray(r.cost), success=np.asarray(r.success))
+    for j, ratio in enumerate(cfg.target_ratios):
+        out[f"hit_{ratio:g}"] = never(r.hit_iter[..., j])
+    return out
+
+
+def _median_ratio(base_SxB, new_SxB) -> np.ndarray:
+    """Per problem: median over seeds of the baseline over the median of the new method
+    (inf / inf, neither reached, is nan and left out of aggregates)."""
+    a, b = np.median(base_SxB, axis=0), np.median(new_SxB, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return a / b
+
+
+def speedup(base_SxB, new_SxB, key: jax.Array, n_boot: int = 2000) -> dict:
+    """Median over problems of the per-problem median-iteration ratio base / new, with a 95 %
+    bootstrap interval over problems (percentile method), and how many problems counted."""
+    r = _median_ratio(base_SxB, new_SxB)
+    r = r[~np.isnan(r)]
+    if len(r) == 0:
+        return dict(median=None, ci95=[None, None], problems=0)
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
+    boot = np.median(r[rng.integers(0, len(r), (n_boot, len(r)))], axis=1)
+    # "nearest": no interpolation, so inf medians (only the new method got there) stay inf
+    lo, hi = np.percentile(boot, [2.5, 97.5], method="nearest")
+    return dict(median=float(np.median(r)), ci95=[float(lo), float(hi)], problems=int(len(r)))
+
+
+def efficient(metrics: dict, rrt_runs: dict, h_runs: dict, ratio: float = 1.05) -> np.ndarray:
+    """Per problem: safe, connected, and HRRT*'s median iterations to within ``ratio`` of the
+    optimum below RRT*'s."""
+    k = f"hit_{ratio:g}"
+    faster = np.median(h_runs[k], axis=0) < np.median(rrt_runs[k], axis=0)
+    return metrics["safe"] & metrics["connected"] & faster
+
+
+# What runs beside RRT*: name -> (planner algorithm, which heuristic it samples).
+METHODS = {
+    "rrt_star": ("rrt_star", None),
+    "hrrt_star": ("hrrt_star", "model"),
+    "hrrt_star_oracle": ("hrrt_star", "oracle"),
+    "informed_rrt_star": ("informed_rrt_star", None),
+    "hrrt_star_informed": ("hrrt_star_informed", "model"),
+}
+
+
+def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, key, *,
+                      oracle_BxSxS=None, disk_radius: float = 2.0,
+                      cfg: EvalConfig = EvalConfig(), methods=tuple(METHODS)) -> dict:
+    """Heuristic quality and planning runs for B problems on maps at the planning resolution
+    (start, goal in its cells). The model sees the maps area-resampled to its input size. The
+    oracle (the ground truth at the model's resolution, or anything else given) is scored and
+    planned with like the model's heuristic. Returns ``{"metrics": {name: [B]}, "oracle_metrics",
+    "opt_cost": [B], "runs": {method: {field: [S, B]}}, "heuristic": [B, s, s]}``."""
+    occ = np.asarray(occ_BxHxW, bool)
+    s = state.config.size
+    scale = s / occ.shape[-1]
+    occ_m = ground_truth.to_model_res(occ, s) > 0.5
+    st, gl = np.asarray(start_Bx2) * scale, np.asarray(goal_Bx2) * scale
+    k_pred, k_plan = jax.random.split(key)
+    h = predict(state, occ_m, st, gl, k_pred, disk_radius=disk_radius)[-1]
+    out = dict(heuristic=h, metrics=heuristic_metrics(h, occ_m, st, gl, oracle_BxSxS,
+                                                      cfg.threshold))
+    if oracle_BxSxS is not None:
+        out["oracle_metrics"] = heuristic_metrics(oracle_BxSxS, occ_m, st, gl, oracle_BxSxS,
+                                                  cfg.threshold)
+    opt = optimal_costs(occ, start_Bx2, goal_Bx2)
+    out["opt_cost"] = opt
+    heur = {"model": h, "oracle": oracle_BxSxS}
+    out["runs"] = {}
+    for name in methods:
+        alg, which = METHODS[name]
+        if which == "oracle" and oracle_BxSxS is None:
+            continue
+        out["runs"][name] = planning_runs(occ, start_Bx2, goal_Bx2, heur.get(which), opt, alg,
+                                          cfg, k_plan)
+    return out
+
+
+def summarise(res: dict, key: jax.Array, cfg: EvalConfig = EvalConfig()) -> dict:
+    """The numbers of ``evaluate_problems`` a table shows: mean heuristic metrics (and the share
+    of problems safe, connected, safe and connected, efficient), and per method beside RRT* the
+    median speedups to the first solution and to within 5 % of the optimum with 95 % intervals,
+    and success rates (a first solution) within 1/8, 1/4, 1/2 and all of the iterations."""
+    m = res["metrics"]
+    base = res["runs"]["rrt_star"]
+    summ = dict(problems=int(len(res["opt_cost"])),
+                heuristic={k: float(np.mean(v)) for k, v in m.items()})
+    summ["heuristic"]["safe_and_connected"] = float(np.mean(m["safe"] & m["connected"]))
+    if "hrrt_star" in res["runs"]:
+        summ["heuristic"]["efficient"] = float(np.mean(efficient(m, base, res["runs"][
+            "hrrt_star"])))
+    if "oracle_metrics" in res:
+        summ["oracle_heuristic"] = {k: float(np.mean(v)) for k, v in res["oracle_metrics"].items()}
+    summ["methods"] = {}
+    budgets = [cfg.iterations // 8, cfg.iterations // 4, cfg.iterations // 2, cfg.iterations]
+    for name, r in res["runs"].items():
+        row = dict(success={str(b): float(np.mean(r["first_iter"] <= b)) for b in budgets})
+        row["median_first_iter"] = float(np.median(r["first_iter"]))
+        row["median_near_optimal_iter"] = float(np.median(r["hit_1.05"]))
+        if name != "rrt_star":
+            row["first_solution_speedup"] = speedup(base["first_iter"], r["first_iter"], key,
+                                                    cfg.n_boot)
+            row["near_optimal_speedup"] = speedup(base["hit_1.05"], r["hit_1.05"], key,
+                                                  cfg.n_boot)
+        summ["methods"][name] = row
+    return summ
