@@ -97,16 +97,16 @@ def run(state, sets: dict[str, dict], cfg: evaluate.EvalConfig, *, disk_radius: 
             hr = summ["methods"].get("hrrt_star", {})
             groups[g] = dict(first_solution_speedup=hr.get("first_solution_speedup"),
                              near_optimal_speedup=hr.get("near_optimal_speedup"), **summ)
-    return _json_safe(dict(config=cfg.__dict__, groups=groups, families=families)), raw
+    return json_safe(dict(config=cfg.__dict__, groups=groups, families=families)), raw
 
 
-def _json_safe(x):
+def json_safe(x):
     """JSON has no inf: +-inf -> "inf" / "-inf" (a speedup of "inf": only the new method got
     there), nan -> None; numpy scalars -> Python, tuples -> lists."""
     if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, np.generic):
         x = x.item()
     if isinstance(x, float) and not math.isfinite(x):

@@ -75,3 +75,48 @@ def save_recurrent_figure(path, map_BxSxS, state_BxSxSx2, h_TxBxSxS, gt_BxSxS,
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def save_four_maps(path, occ_BxHxW, start_Bx2, goal_Bx2, h_BxSxS, oracle_BxSxS, names) -> None:
+    """Top row: each map with the model's heuristic; bottom row: with the ground truth."""
+    B = len(names)
+    fig, axes = plt.subplots(2, B, figsize=(3 * B, 6), squeeze=False)
+    for b, name in enumerate(names):
+        for row, (h, what) in enumerate(((h_BxSxS, "model"), (oracle_BxSxS, "ground truth"))):
+            draw_plan(axes[row, b], occ_BxHxW[b], start_Bx2[b], goal_Bx2[b],
+                      heuristic_HxW=_to_map(h[b], occ_BxHxW[b].shape), title=f"{name}: {what}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _to_map(h_SxS, shape):
+    """A heuristic at the model's resolution shown on a map of ``shape`` (nearest cells)."""
+    h = np.asarray(h_SxS)
+    r = (np.arange(shape[0]) * h.shape[0] // shape[0])[:, None]
+    c = (np.arange(shape[1]) * h.shape[1] // shape[1])[None, :]
+    return h[r, c]
+
+
+def save_box_plots(path, runs: dict, names, methods, fields, budget: int) -> None:
+    """One panel per field (e.g. first-solution iteration, iterations to within 5 %), boxes per
+    map and method side by side; runs that never got there are drawn at the budget."""
+    fig, axes = plt.subplots(1, len(fields), figsize=(5.5 * len(fields), 4), squeeze=False)
+    colors = ("tab:gray", "tab:orange", "tab:green", "tab:blue", "tab:purple")
+    for ax, field in zip(axes[0], fields, strict=True):
+        w = 0.8 / len(methods)
+        for j, m in enumerate(methods):
+            x = np.minimum(np.asarray(runs[m][field], np.float64), budget)  # [S, B]
+            pos = np.arange(len(names)) + (j - (len(methods) - 1) / 2) * w
+            bp = ax.boxplot([x[:, b] for b in range(len(names))], positions=pos, widths=w * 0.9,
+                            patch_artist=True, showfliers=False)
+            for patch in bp["boxes"]:
+                patch.set_facecolor(colors[j % len(colors)])
+            ax.plot([], [], color=colors[j % len(colors)], lw=6, label=m)
+        ax.set_xticks(np.arange(len(names)), names)
+        ax.set_ylabel(f"iterations ({field}; never = {budget})")
+        ax.set_yscale("log")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

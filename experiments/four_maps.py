@@ -1,0 +1,111 @@
+"""The paper's four-map experiment: RRT* against HRRT* with the learned heuristic, 120 runs each.
+
+One test problem from each of four families (two seen in training, two not): the first whose
+exact optimal path is at least half the map's side (a problem where the heuristic has work to
+do). On each, ``--runs`` seeded runs of RRT*, of HRRT* (heuristic_prob 0.6) with the model's
+heuristic and of HRRT* with the ground truth (the oracle), the same seeds for all three.
+Per run: first-solution iteration and cost, the first iteration within 1, 5 and 10 % of the
+exact optimum, the final cost. Writes experiments/results/four_maps.{json,md} and the figures
+four_maps.png (maps and heuristics) and four_maps_box.png (box plots, HRRT* beside RRT*).
+
+    python experiments/four_maps.py --checkpoint checkpoints/small --data DATA_DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rgm_jax import checkpoint, eval_suite, evaluate, viz
+from rgm_jax.io_utils import write_json_atomic
+
+FAMILIES = ("bugtrap", "gaps", "forest", "maze")
+FIELDS = ("first_iter", "first_cost", "hit_1.01", "hit_1.05", "hit_1.1", "final_cost")
+METHODS = ("rrt_star", "hrrt_star", "hrrt_star_oracle")
+
+
+def pick(sets: dict, fam: str) -> int:
+    s = sets[fam]
+    opt = evaluate.optimal_costs(s["occ"], s["start"], s["goal"])
+    ok = np.flatnonzero(opt >= 0.5 * s["occ"].shape[-1])
+    return int(ok[0]) if len(ok) else int(np.argmax(opt))
+
+
+def stats(x: np.ndarray) -> dict:
+    """Median and quartiles; runs that never got there are inf and count as the largest."""
+    q1, med, q3 = np.percentile(x, [25, 50, 75], method="nearest")
+    return dict(median=float(med), q1=float(q1), q3=float(q3),
+                reached=float(np.isfinite(x).mean()))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default="checkpoints/small")
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--runs", type=int, default=120)
+    ap.add_argument("--iterations", type=int, default=4000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="experiments/results")
+    a = ap.parse_args()
+
+    state, meta = checkpoint.load(a.checkpoint)
+    sets = eval_suite.dataset_sets(a.data, 16)
+    chosen = {f: pick(sets, f) for f in FAMILIES}
+    take = lambda k, f: sets[f][k][chosen[f]][None]  # noqa: E731
+    occ = np.concatenate([take("occ", f) for f in FAMILIES])
+    start = np.concatenate([take("start", f) for f in FAMILIES])
+    goal = np.concatenate([take("goal", f) for f in FAMILIES])
+    oracle = np.concatenate([take("oracle", f) for f in FAMILIES])
+    cfg = evaluate.EvalConfig(seeds=a.runs, iterations=a.iterations, seed=a.seed)
+    res = evaluate.evaluate_problems(state, occ, start, goal, jax.random.key(a.seed),
+                                     oracle_BxSxS=oracle, cfg=cfg, methods=METHODS,
+                                     disk_radius=(meta.get("run") or {}).get("disk_radius", 2.0))
+    rows = {}
+    for b, fam in enumerate(FAMILIES):
+        rows[fam] = dict(
+            problem=dict(index=chosen[fam], start=start[b].tolist(), goal=goal[b].tolist(),
+                         optimal_cost=float(res["opt_cost"][b]),
+                         seen=sets[fam]["group"] == "seen"),
+            heuristic={k: float(v[b]) for k, v in res["metrics"].items()},
+            methods={m: {f: stats(res["runs"][m][f][:, b]) for f in FIELDS} for m in METHODS},
+        )
+    out = Path(a.out)
+    summ = dict(date=datetime.datetime.now().isoformat(timespec="seconds"),
+                machine=f"{platform.machine()} CPU, {jax.device_count()} device(s)",
+                checkpoint=dict(path=a.checkpoint, step=meta["step"]), runs=a.runs,
+                iterations=a.iterations, heuristic_prob=cfg.heuristic_prob, problems=rows)
+    summ = eval_suite.json_safe(summ)
+    write_json_atomic(out / "four_maps.json", summ)
+    (out / "four_maps.md").write_text(markdown(summ))
+    viz.save_four_maps(out / "four_maps.png", occ, start, goal, res["heuristic"], oracle,
+                       FAMILIES)
+    viz.save_box_plots(out / "four_maps_box.png", res["runs"], FAMILIES, METHODS,
+                       ("first_iter", "hit_1.05"), a.iterations)
+    print(markdown(summ))
+
+
+def markdown(summ: dict) -> str:
+    def cell(s):
+        f = lambda v: "never" if v is None or v == "inf" else f"{v:.0f}"  # noqa: E731
+        return f"{f(s['median'])} ({f(s['q1'])}-{f(s['q3'])})"
+
+    lines = [f"{summ['runs']} runs per method and map, {summ['iterations']} iterations, "
+             f"heuristic_prob {summ['heuristic_prob']}; median (interquartile range) of "
+             "iterations; `never`: not within the budget.", "",
+             "| map | seen | optimum | method | first solution | within 10 % | within 5 % | "
+             "within 1 % |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for fam, r in summ["problems"].items():
+        for m, st in r["methods"].items():
+            lines.append(f"| {fam} | {r['problem']['seen']} | {r['problem']['optimal_cost']:.1f}"
+                         f" | {m} | {cell(st['first_iter'])} | {cell(st['hit_1.1'])} | "
+                         f"{cell(st['hit_1.05'])} | {cell(st['hit_1.01'])} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
