@@ -114,7 +114,7 @@ def json_safe(x):
     return x
 
 
-def _fmt(sp) -> str:
+def fmt_speedup(sp) -> str:
     if not sp or sp.get("median") is None:
         return "n/a"
     lo, hi = sp["ci95"]
@@ -135,7 +135,7 @@ def markdown(summ: dict) -> str:
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for name, r in rows.items():
             h, m = r["heuristic"], r["methods"]
-            sp = lambda k, f, m=m: _fmt(m.get(k, {}).get(f))  # noqa: E731
+            sp = lambda k, f, m=m: fmt_speedup(m.get(k, {}).get(f))  # noqa: E731
             lines.append(
                 f"| {name} | {r['problems']} | {h['safe']:.2f} | {h['connected']:.2f} | "
                 f"{h.get('iou', float('nan')):.2f} | {h['area_ratio']:.2f} | "

@@ -1,0 +1,75 @@
+"""How often should HRRT* sample the heuristic? A sweep the paper leaves as future work.
+
+On the first ``--per-family`` test problems of every family of the dataset, HRRT* with the
+``small`` checkpoint's heuristic at each ``heuristic_prob`` (the probability of a heuristic
+sample; the paper's P_h = 1 - heuristic_prob), against RRT* on the same seeds: the median
+speedups (iterations to the first solution, to within 5 % of the optimum) over all problems
+and the share of runs within 5 % at the budget. Writes results/heuristic_prob.{json,md}.
+
+    python experiments/heuristic_prob.py --data data/small
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rgm_jax import checkpoint, eval_suite, evaluate
+from rgm_jax.io_utils import write_json_atomic
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default="checkpoints/small")
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--per-family", type=int, default=12)
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--iterations", type=int, default=4000)
+    ap.add_argument("--probs", default="0.2,0.4,0.6,0.8,0.95")
+    ap.add_argument("--out", default="experiments/results")
+    a = ap.parse_args()
+
+    state, meta = checkpoint.load(a.checkpoint)
+    sets = eval_suite.dataset_sets(a.data, a.per_family)
+    cat = lambda k: np.concatenate([s[k] for s in sets.values()])  # noqa: E731
+    occ, start, goal = cat("occ"), cat("start"), cat("goal")
+    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations)
+    key = jax.random.key(0)
+    # The model's heuristic once (the sweep changes only the planner), and the optimum.
+    res = evaluate.evaluate_problems(state, occ, start, goal, key, cfg=cfg, methods=("rrt_star",),
+                                     disk_radius=(meta.get("run") or {}).get("disk_radius", 2.0))
+    base, h, opt = res["runs"]["rrt_star"], res["heuristic"], res["opt_cost"]
+    k_plan = jax.random.split(key)[1]  # the key evaluate_problems planned RRT* with
+    rows = {}
+    for p in (float(x) for x in a.probs.split(",")):
+        r = evaluate.planning_runs(occ, start, goal, h, opt, "hrrt_star",
+                                   dataclasses.replace(cfg, heuristic_prob=p), k_plan)
+        rows[f"{p:g}"] = dict(
+            first_solution_speedup=evaluate.speedup(base["first_iter"], r["first_iter"], key),
+            near_optimal_speedup=evaluate.speedup(base["hit_1.05"], r["hit_1.05"], key),
+            within_5pct=float(np.isfinite(r["hit_1.05"]).mean()),
+        )
+        print(p, rows[f"{p:g}"])
+    summ = eval_suite.json_safe(dict(problems=int(len(occ)), seeds=a.seeds,
+                                     iterations=a.iterations, checkpoint_step=meta["step"],
+                                     rrt_star_within_5pct=float(np.isfinite(base["hit_1.05"])
+                                                                .mean()), sweep=rows))
+    out = Path(a.out)
+    write_json_atomic(out / "heuristic_prob.json", summ)
+    md = [f"{summ['problems']} problems (every family), {a.seeds} seeds, {a.iterations} "
+          f"iterations. RRT* reached 5 % of the optimum in "
+          f"{summ['rrt_star_within_5pct']:.0%} of its runs.", "",
+          "| heuristic_prob | first-solution speedup | within-5 % speedup | runs within 5 % |",
+          "| --- | --- | --- | --- |"]
+    for p, r in summ["sweep"].items():
+        md.append(f"| {p} | {eval_suite.fmt_speedup(r['first_solution_speedup'])} | "
+                  f"{eval_suite.fmt_speedup(r['near_optimal_speedup'])} | {r['within_5pct']:.0%} |")
+    (out / "heuristic_prob.md").write_text("\n".join(md) + "\n")
+
+
+if __name__ == "__main__":
+    main()
