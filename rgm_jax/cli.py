@@ -199,17 +199,22 @@ def cmd_eval(a: argparse.Namespace) -> int:
     if not sets:
         raise ValueError("nothing to evaluate: pass --data and/or --mpd")
     radius = (meta.get("run") or {}).get("disk_radius", 2.0)
-    summ, _ = eval_suite.run(state, sets, cfg, disk_radius=radius, progress=not a.no_progress)
+    summ, raw = eval_suite.run(state, sets, cfg, disk_radius=radius,
+                               progress=not a.no_progress)
     summ["checkpoint"] = dict(path=str(a.checkpoint), step=meta["step"],
                               model=meta["model"]["name"])
     out = Path(a.out)
     write_json_atomic(out / "eval.json", summ)
     (out / "eval.md").write_text(eval_suite.markdown(summ))
+    from rgm_jax import viz
+
+    viz.save_speedup_boxes(out / "eval_speedups.png", eval_suite.per_problem_speedups(raw),
+                           title=f"{meta['model']['name']} step {meta['step']}: HRRT* vs RRT*")
     for g, r in summ["groups"].items():
         fs, ns = r["first_solution_speedup"], r["near_optimal_speedup"]
         print(f"{g}: HRRT* / RRT* iterations, first solution x{fs['median']}, within 5 % "
               f"x{ns['median']}; safe and connected {r['heuristic']['safe_and_connected']:.2f}")
-    print(f"wrote {out}/eval.json and eval.md")
+    print(f"wrote {out}/eval.json, eval.md and eval_speedups.png")
     return 0
 
 
@@ -261,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.set_defaults(fn=cmd_train)
 
     ev = sub.add_parser("eval", help="heuristic quality and HRRT* vs RRT* on test problems")
-    ev.add_argument("--checkpoint", required=True, help="a run or checkpoint directory")
+    ev.add_argument("--checkpoint", "--run", dest="checkpoint", required=True,
+                    help="a run or checkpoint directory")
     ev.add_argument("--data", help="dataset directory: its test split, every family")
     ev.add_argument("--mpd", help="directory of MPD .npz files (their test split)")
     ev.add_argument("--out", required=True)

@@ -100,6 +100,19 @@ def run(state, sets: dict[str, dict], cfg: evaluate.EvalConfig, *, disk_radius: 
     return json_safe(dict(config=cfg.__dict__, groups=groups, families=families)), raw
 
 
+def per_problem_speedups(raw: dict, methods=("hrrt_star", "hrrt_star_oracle")) -> dict:
+    """set -> {"<method> first" | "<method> 5%": per-problem speedups [B]} for box plots."""
+    out = {}
+    for name, r in raw.items():
+        base = r["runs"]["rrt_star"]
+        out[name] = {}
+        for m in methods:
+            if m in r["runs"]:
+                for f, label in (("first_iter", "first"), ("hit_1.05", "5%")):
+                    out[name][f"{m} {label}"] = evaluate.median_ratio(base[f], r["runs"][m][f])
+    return out
+
+
 def json_safe(x):
     """JSON has no inf: +-inf -> "inf" / "-inf" (a speedup of "inf": only the new method got
     there), nan -> None; numpy scalars -> Python, tuples -> lists."""

@@ -120,7 +120,7 @@ def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algori
     return out
 
 
-def _median_ratio(base_SxB, new_SxB) -> np.ndarray:
+def median_ratio(base_SxB, new_SxB) -> np.ndarray:
     """Per problem: median over seeds of the baseline over the median of the new method
     (inf / inf, neither reached, is nan and left out of aggregates)."""
     a, b = np.median(base_SxB, axis=0), np.median(new_SxB, axis=0)
@@ -131,7 +131,7 @@ def _median_ratio(base_SxB, new_SxB) -> np.ndarray:
 def speedup(base_SxB, new_SxB, key: jax.Array, n_boot: int = 2000) -> dict:
     """Median over problems of the per-problem median-iteration ratio base / new, with a 95 %
     bootstrap interval over problems (percentile method), and how many problems counted."""
-    r = _median_ratio(base_SxB, new_SxB)
+    r = median_ratio(base_SxB, new_SxB)
     r = r[~np.isnan(r)]
     if len(r) == 0:
         return dict(median=None, ci95=[None, None], problems=0)

@@ -120,3 +120,36 @@ def save_box_plots(path, runs: dict, names, methods, fields, budget: int) -> Non
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def save_speedup_boxes(path, ratios: dict, title: str = "") -> None:
+    """Box plots of per-problem speedups (RRT* median iterations / the method's), one box per
+    (set, method, target): ``ratios[set][f"{method} {target}"] = [B]`` (inf and 0 drawn at
+    the axis ends, nan left out)."""
+    sets = list(ratios)
+    keys = sorted({k for r in ratios.values() for k in r})
+    fig, ax = plt.subplots(figsize=(max(6, 1.4 * len(sets) * len(keys) / 2), 4))
+    colors = ("tab:orange", "tab:green", "tab:blue", "tab:purple", "tab:gray", "tab:red")
+    w = 0.8 / len(keys)
+    for j, k in enumerate(keys):
+        data = []
+        for s in sets:
+            x = np.asarray(ratios[s].get(k, []), np.float64)
+            x = x[~np.isnan(x)]
+            data.append(np.clip(x, 1 / 64, 64) if len(x) else [np.nan])
+        pos = np.arange(len(sets)) + (j - (len(keys) - 1) / 2) * w
+        bp = ax.boxplot(data, positions=pos, widths=w * 0.9, patch_artist=True,
+                        showfliers=False)
+        for patch in bp["boxes"]:
+            patch.set_facecolor(colors[j % len(colors)])
+        ax.plot([], [], color=colors[j % len(colors)], lw=6, label=k)
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_yscale("log", base=2)
+    ax.set_xticks(np.arange(len(sets)), sets, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("speedup over RRT* (per problem)")
+    ax.legend(fontsize=7, ncol=2)
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

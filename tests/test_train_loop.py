@@ -185,3 +185,4 @@ def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
     assert 0 <= fam["heuristic"]["safe"] <= 1
     assert summ["groups"]["seen"]["first_solution_speedup"]["problems"] <= 3
     assert "| bugtrap | 3 |" in (out / "eval.md").read_text()
+    assert (out / "eval_speedups.png").read_bytes()[:4] == b"\x89PNG"
