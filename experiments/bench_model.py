@@ -90,6 +90,10 @@ def _compile_and_time(fn, state, batch, steps: int) -> dict:
     compiled = lowered.compile()
     t2 = time.perf_counter()
     cost, ts = _cost(compiled), []
+    mem = compiled.memory_analysis()  # XLA's own accounting: what a device must hold
+    mem = {k: int(getattr(mem, k)) for k in ("argument_size_in_bytes", "output_size_in_bytes",
+                                             "temp_size_in_bytes", "alias_size_in_bytes")
+           if mem is not None and hasattr(mem, k)}
     for _ in range(steps + 1):
         t = time.perf_counter()
         state, m = compiled(state, batch)
@@ -100,6 +104,7 @@ def _compile_and_time(fn, state, batch, steps: int) -> dict:
         flops_per_step_unoptimized_hlo=_cost(lowered)["flops"],  # a cross-check
         bytes_accessed_per_step=cost["bytes accessed"],
         hlo_while_loops=compiled.as_text().count(" while("),  # threefry's; the scan is unrolled
+        xla_memory=mem,
         compile=dict(lower_s=t1 - t0, compile_s=t2 - t1, total_s=t2 - t0),
         warmup_step_s=ts[0],
         step_s=float(np.median(ts[1:])),
@@ -185,8 +190,9 @@ def write_md(path: Path, d: dict) -> None:
         f" batch {d['batch']}, median of {d['steps']} steps after a warm-up, a process per preset."
         f" FLOPs: XLA cost analysis; matmul: float32 {MATMUL_N}^2 `jnp.dot`; seq: K single steps\n",
         "| preset | params G / D1 / D2 | GFLOP/step | compile s | step s | samples/s | peak RSS "
-        "MB | GFLOP/s | matmul GFLOP/s | / matmul | sweep K | sweep samples/s | sweep / seq |",
-        "|---|---|" + "---:|" * 11,
+        "MB | XLA temp MB | GFLOP/s | matmul GFLOP/s | / matmul | sweep K | sweep samples/s | "
+        "sweep / seq |",
+        "|---|---|" + "---:|" * 12,
     ]
     for r in rows:
         p, sw = r["params"], r["sweep"]
@@ -196,6 +202,7 @@ def write_md(path: Path, d: dict) -> None:
             f"| {r['preset']} | {p['g']:,} / {p['d1']:,} / {p['d2']:,} "
             f"| {_f(r['flops_per_step'], '{:.3f}', 1e-9)} | {r['compile']['total_s']:.1f} "
             f"| {r['step_s']:.3g} | {r['samples_per_s']:.3g} | {r['peak_rss_mb']:.0f} "
+            f"| {_f(r['xla_memory'].get('temp_size_in_bytes'), '{:.0f}', 2**-20)} "
             f"| {_f(r['achieved_flops_per_s'], '{:.3g}', 1e-9)} "
             f"| {r['matmul']['flops_per_s'] * 1e-9:.0f} "
             f"| {_f(r['achieved_over_matmul'], '{:.1%}')} | {sw['k']} "

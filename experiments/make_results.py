@@ -26,6 +26,11 @@ SECTIONS = [
     ("How often to sample the heuristic", "python experiments/heuristic_prob.py --data "
      "data/small", "heuristic_prob.md", [],
      "HRRT* with the model's heuristic at several heuristic_prob (1 - the paper's P_h)."),
+    ("Ablations at a short budget", "python experiments/ablations.py --data data/small",
+     "ablations.md", [],
+     "T = 1, one discriminator, corridor ground truth, each against the configured model. With "
+     "T = 1 the paper's step weights (i - 1)^2 / T^2 are all 0, so that model has no "
+     "adversarial term at all."),
     ("Which losses train `small`", "python experiments/loss_choice.py --data data/small",
      "loss_choice.md", [], "The paper's losses against the options, same seed and batches."),
     ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [], ""),

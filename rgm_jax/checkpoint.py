@@ -93,9 +93,12 @@ class Checkpoints:
         _, abstract = _abstract_tree(config, hyper)
         if not meta.get("optimizer", True):
             abstract = {k: v for k, v in abstract.items() if k not in _OPT}
+        # Hyperparameters added since the checkpoint was written take their defaults.
+        abstract["hyper"] = {k: abstract["hyper"][k] for k in meta["hyper"]}
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, abstract)
         tree = self._mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract)))["state"]
+        tree["hyper"] = serialization.to_state_dict(hyper.as_arrays()) | tree["hyper"]
         return _from_tree(tree, config, hyper), meta
 
     def close(self) -> None:

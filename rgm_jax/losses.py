@@ -34,13 +34,15 @@ def bce(logits, target):
     return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, target))
 
 
-def generator_adv_loss(fake1_TxB, fake2_TxB, saturating: bool = True):
-    """The generator's adversarial loss from D1's and D2's logits on h_1..h_T, each [T, B]."""
+def generator_adv_loss(fake1_TxB, fake2_TxB, saturating: bool = True, w1=1.0, w2=1.0):
+    """The generator's adversarial loss from D1's and D2's logits on h_1..h_T, each [T, B];
+    ``w1``, ``w2`` weight the two discriminators' terms (the paper: 1 and 1; 0 drops one)."""
     T = fake1_TxB.shape[0]
     if saturating:  # log(1 - D)
-        per_step = jax.nn.log_sigmoid(-fake1_TxB) + jax.nn.log_sigmoid(-fake2_TxB)
+        t1, t2 = jax.nn.log_sigmoid(-fake1_TxB), jax.nn.log_sigmoid(-fake2_TxB)
     else:  # -log D
-        per_step = -jax.nn.log_sigmoid(fake1_TxB) - jax.nn.log_sigmoid(fake2_TxB)
+        t1, t2 = -jax.nn.log_sigmoid(fake1_TxB), -jax.nn.log_sigmoid(fake2_TxB)
+    per_step = w1 * t1 + w2 * t2
     return jnp.sum(step_weights(T) * per_step.mean(axis=1))
 
 

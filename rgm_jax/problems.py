@@ -172,12 +172,14 @@ def make_problem(occ_HxW: np.ndarray, start, goal) -> tuple[np.ndarray, np.ndarr
 
     ``start`` and ``goal`` are ``(x, y)`` pairs (any points, not only cell centres). Raises
     ValueError if either is not a finite pair, lies outside ``[0, W) x [0, H)`` or in an
-    obstacle cell, or if they lie in different 4-connected free components (no path the planner
-    could find).
+    obstacle cell, if they are the same point, or if they lie in different 4-connected free
+    components (no path the planner could find).
     """
     occ = _grid(occ_HxW)
     s, rc_s = _hand_point(occ, start, "start")
     g, rc_g = _hand_point(occ, goal, "goal")
+    if np.array_equal(s, g):
+        raise ValueError(f"start={s.tolist()} equals goal: nothing to plan")
     labels = components(occ)
     if labels[rc_s] != labels[rc_g]:
         raise ValueError(f"start={s.tolist()} and goal={g.tolist()} lie in different free "

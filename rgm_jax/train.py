@@ -116,6 +116,8 @@ class Hyper:
     # with BatchNorm scales clipped to 0.01 left a tiny D unable to tell real from fake)
     adv_weight: float = 1.0
     pixel_weight: float = 0.0  # supervised pixel BCE; off in the paper
+    d1_weight: float = 1.0  # G's weights on D1's (safety) and D2's (connectivity) terms;
+    d2_weight: float = 1.0  # 0 trains G against one discriminator (an ablation)
 
     def as_arrays(self) -> Hyper:
         return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), self)
@@ -310,7 +312,7 @@ def train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict]:
             return lg.reshape(T, B)
 
         l1, l2 = score(d1_params, d1_stats, m), score(d2_params, d2_stats, q)
-        adv = losses.generator_adv_loss(l1, l2, cfg.saturating)
+        adv = losses.generator_adv_loss(l1, l2, cfg.saturating, hp.d1_weight, hp.d2_weight)
         pix = losses.pixel_loss(logits, real)
         return hp.adv_weight * adv + hp.pixel_weight * pix, (adv, pix)
 

@@ -153,6 +153,9 @@ def test_losses_by_hand():
     )
     np.testing.assert_allclose(losses.generator_adv_loss(f1, f2), sat, rtol=1e-5)
     np.testing.assert_allclose(losses.generator_adv_loss(f1, f2, saturating=False), nsat, rtol=1e-5)
+    only_d1 = sum(w[i] * np.mean([_ls(-f1[i, b]) for b in range(Bn)]) for i in range(T))
+    np.testing.assert_allclose(losses.generator_adv_loss(f1, f2, True, 1.0, 0.0), only_d1,
+                               rtol=1e-5)
 
     def bce(x, t):
         return -(t * _ls(x) + (1 - t) * _ls(-x))

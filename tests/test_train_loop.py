@@ -186,3 +186,24 @@ def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
     assert summ["groups"]["seen"]["first_solution_speedup"]["problems"] <= 3
     assert "| bugtrap | 3 |" in (out / "eval.md").read_text()
     assert (out / "eval_speedups.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_heuristic_and_plan_with_a_checkpoint_on_a_map_of_another_size(full_run, tmp_path):
+    run, start, goal = str(full_run[0]), "30.5,32.5", "5.5,32.5"
+    common = ["--map", "examples/bugtrap.map", "--start", start, "--goal", goal]
+    assert main(["heuristic", "--run", run, *common, "--out", str(tmp_path / "h.png")]) == 0
+    h = np.load(tmp_path / "h.npy")
+    assert h.shape == (64, 64) and h.dtype == np.float32 and 0 <= h.min() <= h.max() <= 1
+    from PIL import Image
+
+    png = np.asarray(Image.open(tmp_path / "h.png"), np.float32) / 255
+    np.testing.assert_allclose(png, h, atol=0.5 / 255 + 1e-6)  # the same heuristic, 8-bit
+    for extra in (["--heuristic", str(tmp_path / "h.png")], ["--run", run]):
+        out = tmp_path / extra[0][2:]
+        assert main(["plan", *common, *extra, "--iterations", "300", "--out", str(out)]) == 0
+        res = json.loads((out / "result.json").read_text())
+        assert res["config"]["algorithm"] == "hrrt_star" and res["heuristic"]
+    same = ["--map", "examples/bugtrap.map", "--start", start, "--goal", start]
+    assert main(["heuristic", "--run", run, *same, "--out", str(tmp_path / "x")]) == 2
+    assert main(["plan", *same, "--out", str(tmp_path / "y")]) == 2
+    assert main(["plan", *common, "--run", run, "--heuristic", "h.png", "--out", "x"]) == 2
