@@ -1,11 +1,11 @@
 """Ablations none of the published work reports side by side, at one short training budget.
 
-From the same seed and for the same ``--steps``, the small model is trained as configured and
-with one change each: T = 1 (no recurrence), G trained against one discriminator (D1 only,
-D2 only), and the near-optimal corridor as ground truth instead of rrt50 (a dataset built with
-``gt.method = "corridor"``, same maps and problems). Each is scored on the same test problems
-of every family (IoU against rrt50, safety, connectivity) and planned with (HRRT* against the
-same RRT* runs). Writes results/ablations.{json,md}.
+From the same seed and for the same ``--steps``, the small model is trained as configured
+and with one change each: T = 1 (no recurrence), G trained against one discriminator (D1,
+the safety one, only), and the near-optimal corridor as ground truth instead of rrt50 (a
+dataset built with ``gt.method = "corridor"``, same maps and problems). Each is scored on the
+same test problems of every family (IoU against rrt50, safety, connectivity) and planned
+with (HRRT* against the same RRT* runs). Writes results/ablations.{json,md}.
 
     python experiments/ablations.py --data data/small [--steps 600]
 """
@@ -27,7 +27,6 @@ VARIANTS = {  # name -> (model overrides, hyper overrides, ground truth)
     "small as configured (T=3, D1 + D2, rrt50)": ({}, {}, "rrt50"),
     "T = 1": ({"T": 1}, {}, "rrt50"),
     "G against D1 only": ({}, {"d2_weight": 0.0}, "rrt50"),
-    "G against D2 only": ({}, {"d1_weight": 0.0}, "rrt50"),
     "corridor ground truth": ({}, {}, "corridor"),
 }
 

@@ -29,8 +29,6 @@ VARIANTS = {
     "paper (saturating G, GAN only)": (True, dict()),
     "non-saturating G, GAN only": (False, dict()),
     "non-saturating + pixel x10": (False, dict(pixel_weight=10.0)),
-    "non-saturating x0.1 + pixel x1, lr_g 1e-3": (False, dict(adv_weight=0.1, pixel_weight=1.0,
-                                                             lr_g=1e-3)),
     "pixel only, lr_g 1e-3": (False, dict(adv_weight=0.0, pixel_weight=1.0, lr_g=1e-3)),
     "small preset: non-saturating + pixel x100, lr_g 1e-3": (False, dict(pixel_weight=100.0,
                                                                         lr_g=1e-3)),
