@@ -205,7 +205,7 @@ def cmd_train(a: argparse.Namespace) -> int:
         save_every=a.save_every)
     try:
         res = train_loop.fit(run, model, hyper, a.data, a.out, resume=a.resume,
-                             progress=not a.no_progress)
+                             progress=not a.no_progress, devices=a.devices)
     except train_loop.NonFiniteLoss as e:
         print(f"rgm-jax train: stopped: {e}", file=sys.stderr)
         return 3
@@ -319,6 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a run, model or hyperparameter field, e.g. lr_g=1e-4, "
                     "saturating=false, pixel_weight=1 (repeatable)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
+    tr.add_argument("--devices", type=int, default=1,
+                    help="data-parallel over this many devices (default 1; see docs/model.md)")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(fn=cmd_train)
 

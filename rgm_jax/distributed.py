@@ -1,4 +1,4 @@
-"""Devices: how this process sees the machine. (Meshes for training come with that issue.)"""
+"""Devices: how this process sees the machine, and data-parallel training over a mesh."""
 
 from __future__ import annotations
 
@@ -20,3 +20,60 @@ def split_cpu_into_devices(n: int | None = None) -> bool:
     n = n or len(os.sched_getaffinity(0))
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
     return True
+
+
+# ---------------------------------------------------------------------------------------------
+# Data-parallel training on JAX's SPMD engine: one jitted train step, shardings on its inputs
+# ---------------------------------------------------------------------------------------------
+
+
+def data_mesh(devices: int | None = None):
+    """A 1-D ``Mesh`` named ``("data",)`` over the first ``devices`` of ``jax.devices()``
+    (default: all; on several hosts, after ``jax.distributed.initialize()``, all of theirs)."""
+    import jax
+    import numpy as np
+    from jax.sharding import Mesh
+
+    n = len(jax.devices()) if devices is None else devices
+    if not 1 <= n <= len(jax.devices()):
+        raise ValueError(f"devices={devices}: must be between 1 and the {len(jax.devices())} "
+                         "available")
+    return Mesh(np.array(jax.devices()[:n]), ("data",))
+
+
+def shardings(mesh):
+    """(replicated, batch-sharded) ``NamedSharding`` s: the state is replicated (every device
+    holds the model: it is small next to the activations), the batch split along axis 0."""
+    from jax.sharding import NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    return NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
+
+
+def sharded_step(mesh):
+    """``train.guarded_train_step`` jitted for ``mesh``: the same function as on one device;
+    XLA inserts the cross-device reductions (the gradient means and the BatchNorm statistics
+    over the global batch), so the new state equals the single-device one on the same global
+    batch to float tolerance. State donated."""
+    import jax
+
+    from rgm_jax import train
+
+    rep, dat = shardings(mesh)
+    return jax.jit(train.guarded_train_step, in_shardings=(rep, dat),
+                   out_shardings=(rep, rep), donate_argnums=0)
+
+
+def put(state, batch, mesh):
+    """Place a state (replicated) and/or a batch (split along axis 0) on ``mesh``; either may
+    be None. The batch's leading size must divide by the mesh size."""
+    import jax
+
+    rep, dat = shardings(mesh)
+    n = mesh.devices.size
+    if batch is not None:
+        B = len(next(iter(batch.values())))
+        if B % n:
+            raise ValueError(f"batch size {B} does not divide over {n} devices")
+        batch = jax.device_put(batch, dat)
+    return (None if state is None else jax.device_put(state, rep)), batch

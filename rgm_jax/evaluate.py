@@ -55,11 +55,9 @@ def predict(state: train.TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
         q = data.state_images(np.asarray(start_Bx2)[sl], np.asarray(goal_Bx2)[sl], s,
                               disk_radius)
         m = occ[sl, ..., None].astype(np.float32)
-        out.append(np.asarray(_generate(state, m, q, jax.random.fold_in(key, i)))[..., 0])
+        out.append(np.asarray(train.generate(state, m, q, jax.random.fold_in(key, i)))[..., 0])
     return np.concatenate(out, axis=1)
 
-
-_generate = jax.jit(train.generate)
 
 
 def heuristic_metrics(h_BxSxS, occ_BxSxS, start_Bx2, goal_Bx2, gt_BxSxS=None,

@@ -243,16 +243,22 @@ def _apply(params, grads, opt_state, hp: Hyper, lr):
     return params, opt_state
 
 
-def train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict]:
+def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
+               ) -> tuple[TrainState, dict]:
     """One alternating GAN step (D1 and D2, then G) on ``batch`` (``map [B,s,s,1]``, ``state
     [B,s,s,2]``, ``heuristic [B,s,s,1]``, float32 in [0, 1]). Pure; returns the new state and
     a dict of scalar metrics (plus per-step ``[T]`` arrays ``h_mean``, ``d1_fake_t``,
-    ``d2_fake_t``)."""
+    ``d2_fake_t``). The noise comes from ``key`` when given (the state's key is then left as
+    it is), else from the state's own key, which the step advances: the default, so a
+    checkpoint carries where its random sequence stands."""
     cfg, hp = state.config, state.hyper
     T = cfg.T
     m, q, real = batch["map"], batch["state"], batch["heuristic"]
     B, s = m.shape[0], m.shape[1]
-    key, k_z = jax.random.split(state.key)
+    if key is None:
+        key, k_z = jax.random.split(state.key)
+    else:
+        key, k_z = state.key, key
     z = sample_noise(k_z, (B, s, s, 1), cfg.noise)
     G, D = generator(cfg), discriminator(cfg)
 
@@ -376,9 +382,10 @@ guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
 sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
 
 
+@jax.jit
 def generate(state: TrainState, map_m, state_q, key):
     """The generator's T outputs ``h [T, B, s, s, 1]`` for a batch, eval-mode BatchNorm
-    (running statistics)."""
+    (running statistics). Jitted (one compile per config and batch shape)."""
     cfg = state.config
     z = sample_noise(key, map_m.shape[:3] + (1,), cfg.noise)
     h, _ = generator(cfg).apply(

@@ -60,6 +60,9 @@ class NonFiniteLoss(RuntimeError):
 def check_data(d: dict, model: ModelConfig, data_dir) -> None:
     """Raise ValueError when the dataset cannot feed ``model`` (resolution, array ranks)."""
     h, m = d["heuristic"], d["maps_model"]
+    if h.dtype != np.uint8 or m.dtype != np.bool_:
+        raise ValueError(f"{data_dir}: expected heuristic uint8 (0..255) and maps_model bool, "
+                         f"got {h.dtype} and {m.dtype}: not a dataset of rgm-jax data build")
     if h.ndim != 3 or m.ndim != 3 or h.shape[1:] != m.shape[1:] or h.shape[1] != h.shape[2]:
         raise ValueError(f"{data_dir}: expected heuristic and maps_model [P, s, s], got "
                          f"{h.shape} and {m.shape}")
@@ -156,8 +159,10 @@ def _save_figure(path: Path, state: TrainState, ev: dict, key, step: int) -> Non
 
 
 def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
-        resume: bool = False, progress: bool = True) -> dict:
+        resume: bool = False, progress: bool = True, devices: int = 1) -> dict:
     """Train ``model`` on the train split of ``data_dir`` for ``run.steps`` steps into ``out``.
+    ``devices > 1``: data-parallel over that many devices (``distributed.sharded_step``; the
+    batch size must divide by it), the same steps to float tolerance.
 
     Returns ``{"state", "step", "metrics" (last train record), "eval" (last eval record),
     "samples_per_s"}``. Raises ValueError for a dataset or a resume that does not match,
@@ -181,6 +186,8 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
         raise ValueError(f"batch_size={run.batch_size} exceeds the {len(d_train['start'])} "
                          f"training problems in {data_dir}")
 
+    if run.batch_size % devices:
+        raise ValueError(f"batch_size={run.batch_size} does not divide over devices={devices}")
     resolved = _resolved(run, model, hyper, data_dir, manifest)
     cfg_path = out / "config.json"
     if cfg_path.exists():
@@ -199,6 +206,14 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
     else:
         state = train.init_state(k_init, model, hyper)
     start = int(state.step)
+    step_fn, place = train.guarded_step_jit, lambda b: b
+    if devices > 1:
+        from rgm_jax import distributed
+
+        mesh = distributed.data_mesh(devices)
+        step_fn = distributed.sharded_step(mesh)
+        state, _ = distributed.put(state, None, mesh)
+        place = lambda b: distributed.put(None, b, mesh)[1]  # noqa: E731
     metrics_path = out / "metrics.jsonl"
     _truncate_metrics(metrics_path, start)
     ev = _held_out(d_eval, run.eval_problems, run.disk_radius)
@@ -210,9 +225,9 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
     try:
         with open(metrics_path, "a") as log:
             for step in range(start + 1, run.steps + 1):
-                batch = next(it)
+                batch = place(next(it))
                 t0 = time.perf_counter()
-                state, m = train.guarded_step_jit(state, batch)
+                state, m = step_fn(state, batch)
                 m = jax.device_get(m)
                 # Samples/s of the steps alone, after this process's first (the compile).
                 if step > start + 1:

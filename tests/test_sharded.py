@@ -33,3 +33,40 @@ def test_sharded_planning_matches_one_device():
     out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
                          text=True, timeout=600)
     assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
+
+
+TRAIN_SCRIPT = textwrap.dedent("""
+    import numpy as np, jax, jax.numpy as jnp
+    from rgm_jax import distributed, train
+    assert len(jax.devices()) == 4, jax.devices()
+    cfg, B = train.PRESETS["tiny"], 8
+    rng = np.random.default_rng(0)
+    batch = dict(map=(rng.random((B, 32, 32, 1)) > 0.8).astype(np.float32),
+                 state=(rng.random((B, 32, 32, 2)) > 0.98).astype(np.float32),
+                 heuristic=(rng.random((B, 32, 32, 1)) > 0.7).astype(np.float32))
+    hp = train.Hyper(pixel_weight=1.0, eps=1e-4)  # eps: see test_sweep_member_matches_single_run
+    one = train.init_state(jax.random.key(0), cfg, hp)
+    mesh = distributed.data_mesh(4)
+    four, b4 = distributed.put(train.init_state(jax.random.key(0), cfg, hp), batch, mesh)
+    step4 = distributed.sharded_step(mesh)
+    assert len(b4["map"].sharding.device_set) == 4
+    for _ in range(2):
+        one, m1 = train.guarded_step_jit(one, batch)
+        four, m4 = step4(four, b4)
+    assert four.g_params["step"]["out"]["kernel"].sharding.is_fully_replicated
+    for name in ("g_params", "g_stats", "d1_params", "d2_params", "d1_stats"):
+        for a, b in zip(jax.tree.leaves(getattr(one, name)), jax.tree.leaves(getattr(four, name)),
+                        strict=True):
+            np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-4, atol=1e-5,
+                                       err_msg=name)
+    np.testing.assert_allclose(m4["g_loss"], m1["g_loss"], rtol=1e-4)
+    print("OK")
+""")
+
+
+def test_data_parallel_train_step_matches_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", TRAIN_SCRIPT], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]

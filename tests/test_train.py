@@ -84,3 +84,15 @@ def test_sweep_member_matches_single_run(batch):
         ):
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(m["g_loss"], sm["g_loss"][k], rtol=1e-4, atol=1e-6)
+
+
+def test_an_explicit_key_drives_the_noise(batch):
+    st = train.init_state(jax.random.key(3), CFG)
+    step = jax.jit(train.train_step)
+    a, _ = step(st, batch, jax.random.key(5))
+    b, _ = step(st, batch, jax.random.key(5))
+    c, _ = step(st, batch, jax.random.key(6))
+    leaves = lambda s: jax.tree.leaves(s.g_params)  # noqa: E731
+    assert all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(b), strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(c), strict=True))
+    assert np.array_equal(jax.random.key_data(a.key), jax.random.key_data(st.key))  # untouched

@@ -1,0 +1,43 @@
+"""experiments/RESULTS.md shows the numbers the scripts wrote to experiments/results/*.json."""
+
+import json
+from pathlib import Path
+
+from rgm_jax import eval_suite
+
+ROOT = Path(__file__).resolve().parents[1]
+RES = ROOT / "experiments" / "results"
+MD = (ROOT / "experiments" / "RESULTS.md").read_text()
+
+
+def test_eval_speedups_and_safety_in_results_md():
+    ev = json.loads((RES / "eval.json").read_text())
+    assert set(ev["groups"]) == {"seen", "unseen", "mpd"}
+    for g, r in ev["groups"].items():
+        row = next(ln for ln in MD.splitlines() if ln.startswith(f"| {g} |"))
+        assert f"| {r['problems']} | {r['heuristic']['safe']:.2f} |" in row, g
+        assert eval_suite.fmt_speedup(r["first_solution_speedup"]) in row, g
+        assert eval_suite.fmt_speedup(r["near_optimal_speedup"]) in row, g
+        # the group's top-level speedups are HRRT*'s
+        assert r["near_optimal_speedup"] == r["methods"]["hrrt_star"]["near_optimal_speedup"]
+
+
+def test_four_map_medians_in_results_md():
+    fm = json.loads((RES / "four_maps.json").read_text())
+    assert len(fm["problems"]) == 4 and fm["runs"] >= 100
+    for fam, r in fm["problems"].items():
+        st = r["methods"]["hrrt_star"]["first_iter"]
+        med = "never" if st["median"] in (None, "inf") else f"{st['median']:.0f}"
+        assert any(ln.startswith(f"| {fam} |") and "| hrrt_star |" in ln and f"| {med} (" in ln
+                   for ln in MD.splitlines()), fam
+
+
+def test_model_bench_in_results_md():
+    mb = json.loads((RES / "model_bench.json").read_text())
+    for name in ("tiny", "small", "paper"):
+        r = mb["presets"][name]
+        if "error" in r:
+            assert r["error"] in MD
+            continue
+        assert f"| {name} | {r['params']['g']:,} / " in MD
+        assert f"| {r['flops_per_step'] * 1e-9:.3f} |" in MD
