@@ -15,8 +15,8 @@ RES = HERE / "results"
 # (title, command, table file, figures, what the table shows)
 SECTIONS = [
     ("Does the learned heuristic make RRT* faster? Seen, unseen and MPD families",
-     "rgm-jax eval --checkpoint checkpoints/small --data data/small --mpd ../shared/data/mpd "
-     "--out experiments/results", "eval.md", [],
+     "rgm-jax eval --run checkpoints/small --data data/small --mpd ../shared/data/mpd "
+     "--per-family 24 --out experiments/results", "eval.md", [],
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),

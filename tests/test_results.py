@@ -10,7 +10,25 @@ RES = ROOT / "experiments" / "results"
 MD = (ROOT / "experiments" / "RESULTS.md").read_text()
 
 
+def test_every_result_is_shown_or_marked_not_run():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("mr", ROOT / "experiments" / "make_results.py")
+    mr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mr)
+    for title, _, table, _, _ in mr.SECTIONS:
+        body = MD.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+        if (RES / table).exists():
+            assert "Not run yet." not in body, title
+            assert (RES / table).read_text().strip().splitlines()[-1] in body, title
+        else:
+            assert "Not run yet." in body, title
+
+
 def test_eval_speedups_and_safety_in_results_md():
+    if not (RES / "eval.json").exists():
+        assert "eval.md" not in [p.name for p in RES.iterdir()]
+        return
     ev = json.loads((RES / "eval.json").read_text())
     assert set(ev["groups"]) == {"seen", "unseen", "mpd"}
     for g, r in ev["groups"].items():
@@ -23,6 +41,9 @@ def test_eval_speedups_and_safety_in_results_md():
 
 
 def test_four_map_medians_in_results_md():
+    if not (RES / "four_maps.json").exists():
+        assert "four_maps.md" not in [p.name for p in RES.iterdir()]
+        return
     fm = json.loads((RES / "four_maps.json").read_text())
     assert len(fm["problems"]) == 4 and fm["runs"] >= 100
     for fam, r in fm["problems"].items():
