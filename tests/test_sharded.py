@@ -27,12 +27,17 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_sharded_planning_matches_one_device():
+def _on_four_devices(script: str) -> None:
+    """Run ``script`` in a fresh interpreter with 4 forced host devices; it must print OK."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
                JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, timeout=600)
     assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
+
+
+def test_sharded_planning_matches_one_device():
+    _on_four_devices(SCRIPT)
 
 
 TRAIN_SCRIPT = textwrap.dedent("""
@@ -65,8 +70,4 @@ TRAIN_SCRIPT = textwrap.dedent("""
 
 
 def test_data_parallel_train_step_matches_one_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", TRAIN_SCRIPT], env=env, capture_output=True,
-                         text=True, timeout=600)
-    assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
+    _on_four_devices(TRAIN_SCRIPT)
