@@ -61,7 +61,8 @@ def main() -> None:
     start = np.concatenate([take("start", f) for f in FAMILIES])
     goal = np.concatenate([take("goal", f) for f in FAMILIES])
     oracle = np.concatenate([take("oracle", f) for f in FAMILIES])
-    cfg = evaluate.EvalConfig(seeds=a.runs, iterations=a.iterations, seed=a.seed)
+    cfg = evaluate.EvalConfig(seeds=a.runs, iterations=a.iterations, seed=a.seed,
+                              ompl_problems=0)
     res = evaluate.evaluate_problems(state, occ, start, goal, jax.random.key(a.seed),
                                      oracle_BxSxS=oracle, cfg=cfg, methods=METHODS,
                                      disk_radius=(meta.get("run") or {}).get("disk_radius", 2.0))

@@ -37,7 +37,7 @@ def main() -> None:
     sets = eval_suite.dataset_sets(a.data, a.per_family)
     cat = lambda k: np.concatenate([s[k] for s in sets.values()])  # noqa: E731
     occ, start, goal = cat("occ"), cat("start"), cat("goal")
-    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations)
+    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0)
     key = jax.random.key(0)
     # The model's heuristic once (the sweep changes only the planner), and the optimum.
     res = evaluate.evaluate_problems(state, occ, start, goal, key, cfg=cfg, methods=("rrt_star",),

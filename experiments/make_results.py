@@ -16,7 +16,7 @@ RES = HERE / "results"
 SECTIONS = [
     ("Does the learned heuristic make RRT* faster? Seen, unseen and MPD families",
      "rgm-jax eval --run checkpoints/small --data data/small --mpd ../shared/data/mpd "
-     "--per-family 24 --out experiments/results", "eval.md", [],
+     "--per-family 16 --out experiments/results", "eval.md", [],
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
@@ -26,7 +26,8 @@ SECTIONS = [
     ("How often to sample the heuristic", "python experiments/heuristic_prob.py --data "
      "data/small", "heuristic_prob.md", [],
      "HRRT* with the model's heuristic at several heuristic_prob (1 - the paper's P_h)."),
-    ("Ablations at a short budget", "python experiments/ablations.py --data data/small",
+    ("Ablations at a short budget",
+     "python experiments/ablations.py --data data/small --steps 400 --per-family 8",
      "ablations.md", [],
      "T = 1, one discriminator, corridor ground truth, each against the configured model. With "
      "T = 1 the paper's step weights (i - 1)^2 / T^2 are all 0, so that model has no "

@@ -122,6 +122,27 @@ def cmd_plan(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(a: argparse.Namespace) -> int:
+    import dataclasses
+
+    from rgm_jax import demo
+    from rgm_jax.eval_suite import fmt_speedup
+
+    if a.train and a.checkpoint:
+        raise ValueError("pass --train or --checkpoint, not both")
+    over = dict(per_family=a.per_family, seeds=a.seeds, iterations=a.iterations,
+                train_steps=a.steps)
+    cfg = dataclasses.replace(demo.DemoConfig(), **{k: v for k, v in over.items() if v})
+    s = demo.run_demo(a.out, train=a.train, checkpoint=a.checkpoint, cfg=cfg,
+                      progress=not a.no_progress)
+    hr = s["all"]["methods"]["hrrt_star"]
+    fmt = lambda k: fmt_speedup(hr.get(k))  # noqa: E731
+    print(f"HRRT* / RRT* iterations on {s['problems']} unseen problems: first solution "
+          f"x{fmt('first_solution_speedup')}, within 5 % x{fmt('near_optimal_speedup')}")
+    print(f"report: {Path(a.out) / 'report.md'}")
+    return 0
+
+
 def cmd_bench_planner(a: argparse.Namespace) -> int:
     from rgm_jax.bench import run_planner_bench
 
@@ -237,7 +258,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     state, meta = checkpoint.load(a.checkpoint)
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
-                              heuristic_prob=a.heuristic_prob)
+                              heuristic_prob=a.heuristic_prob, ompl_problems=a.ompl_problems)
     sets = eval_suite.dataset_sets(a.data, a.per_family) if a.data else {}
     if a.mpd:
         sets |= eval_suite.mpd_sets(a.mpd, a.per_family, jax.random.key(a.seed),
@@ -341,8 +362,24 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--iterations", type=int, default=4000)
     ev.add_argument("--heuristic-prob", type=float, default=0.6)
     ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--ompl-problems", type=int, default=4,
+                    help="problems per set also run with OMPL's RRTstar (0: none)")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(fn=cmd_eval)
+
+    de = sub.add_parser("demo", help="the whole pipeline on unseen problems, as a report "
+                        "(a few minutes on a CPU)")
+    de.add_argument("--out", required=True)
+    de.add_argument("--train", action="store_true",
+                    help="train a short run from scratch instead of loading checkpoints/small")
+    de.add_argument("--checkpoint", help="a run or checkpoint directory (default: the shipped "
+                    "checkpoints/small)")
+    de.add_argument("--steps", type=int, help="training steps with --train (default 300)")
+    de.add_argument("--per-family", type=int, help="problems per unseen family (default 16)")
+    de.add_argument("--seeds", type=int, help="runs per problem and method (default 8)")
+    de.add_argument("--iterations", type=int, help="planner budget (default 3000)")
+    de.add_argument("--no-progress", action="store_true")
+    de.set_defaults(fn=cmd_demo)
 
     be = sub.add_parser("bench", help="benchmarks")
     bsub = be.add_subparsers(dest="what", required=True)

@@ -21,16 +21,20 @@ from rgm_jax import data, evaluate, geometry, mapio, problems
 
 def dataset_sets(data_dir, per_family: int) -> dict[str, dict]:
     """family -> {occ [B, H, W] (planning resolution), start, goal [B, 2], oracle [B, s, s],
-    group}: the first ``per_family`` test problems of each family."""
+    group}: ``per_family`` test problems of each family, spread over its maps (the first
+    problem of every map, then the second, ...), so a small set still sees many maps."""
     man = json.loads((Path(data_dir) / "manifest.json").read_text())
     seen = set(man["config"]["split"]["train"])
     fams = sorted({s["family"] for s in man["shards"] if s["split"] == "test"})
     out = {}
     for fam in fams:
         d = data.load(data_dir, "test", families=(fam,))
-        idx = np.arange(min(per_family, len(d["start"])))
         files = [s for s in man["shards"] if s["split"] == "test" and s["family"] == fam]
-        occ = np.concatenate([_plan_maps(Path(data_dir) / s["file"]) for s in files])[idx]
+        maps_, ids = zip(*(_plan_maps(Path(data_dir) / s["file"]) for s in files), strict=True)
+        offsets = np.cumsum([0] + [len(m) for m in maps_[:-1]])
+        map_id = np.concatenate([i + o for i, o in zip(ids, offsets, strict=True)])
+        idx = spread_over_maps(map_id, per_family)
+        occ = np.concatenate(maps_)[map_id[idx]]
         out[fam] = dict(occ=occ, start=d["start"][idx].astype(np.float64),
                         goal=d["goal"][idx].astype(np.float64),
                         oracle=d["heuristic"][idx].astype(np.float32) / 255,
@@ -38,9 +42,20 @@ def dataset_sets(data_dir, per_family: int) -> dict[str, dict]:
     return out
 
 
-def _plan_maps(shard: Path) -> np.ndarray:
+def _plan_maps(shard: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A shard's maps ``[M, H, W]`` and each problem's map ``[P]``."""
     with np.load(shard) as z:
-        return z["maps"][z["map_index"]]
+        return z["maps"], z["map_index"]
+
+
+def spread_over_maps(map_id_P: np.ndarray, n: int) -> np.ndarray:
+    """The indices of ``n`` problems, round robin over their maps: every map's first problem
+    (in order), then every map's second, and so on."""
+    map_id_P = np.asarray(map_id_P)
+    rank = np.zeros(len(map_id_P), int)
+    for m in np.unique(map_id_P):
+        rank[map_id_P == m] = np.arange((map_id_P == m).sum())
+    return np.lexsort((np.arange(len(map_id_P)), rank))[:n]
 
 
 def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64) -> dict[str, dict]:
@@ -68,6 +83,11 @@ def _concat(results: list[dict]) -> dict:
                         for k in results[0]["metrics"]},
                runs={m: {k: cat([r["runs"][m][k] for r in results], 1)
                          for k in results[0]["runs"][m]} for m in results[0]["runs"]})
+    if all("ompl" in r for r in results):
+        out["ompl"] = {k: cat([r["ompl"][k] for r in results], 1) for k in results[0]["ompl"]}
+        offsets = np.cumsum([0] + [len(r["opt_cost"]) for r in results[:-1]])
+        out["ompl_problems"] = cat([r["ompl_problems"] + o for r, o in zip(results, offsets,
+                                                                          strict=True)], 0)
     if all("oracle_metrics" in r for r in results):
         out["oracle_metrics"] = {k: cat([r["oracle_metrics"][k] for r in results], 0)
                                  for k in results[0]["oracle_metrics"]}
@@ -135,27 +155,59 @@ def fmt_speedup(sp) -> str:
     return f"{f(sp['median'])} [{f(lo)}, {f(hi)}]"
 
 
+def _f(v, fmt="{:.2f}") -> str:
+    return "n/a" if v is None else v if isinstance(v, str) else fmt.format(v)
+
+
 def markdown(summ: dict) -> str:
-    """Tables of an eval summary: per group, then per family."""
+    """Tables of an eval summary: per group, then per family, then the OMPL check."""
     cfg = summ["config"]
     lines = [f"Seeds {cfg['seeds']} per problem and method, {cfg['iterations']} iterations, "
              f"heuristic_prob {cfg['heuristic_prob']}; speedup = median over problems of "
              "(median RRT* iterations / median iterations of the method), 95 % bootstrap "
-             "interval.", ""]
+             "interval. Oracle gap = the oracle's median speedup / the model's (1: the model "
+             "does as well as the ground truth; the goal is at most 1.5).", ""]
     for title, rows in (("Groups", summ["groups"]), ("Families", summ["families"])):
-        lines += [f"## {title}", "", "| set | problems | safe | connected | IoU | area | "
-                  "HRRT* first | HRRT* 5 % | oracle first | oracle 5 % | informed 5 % |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        lines += [f"## {title}", "", "| set | problems | safe | connected | safe & conn. | "
+                  "IoU | area | efficient | HRRT* first | HRRT* 5 % | oracle first | oracle 5 % "
+                  "| oracle gap first / 5 % | informed 5 % |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | "
+                  "--- | --- |"]
         for name, r in rows.items():
             h, m = r["heuristic"], r["methods"]
             sp = lambda k, f, m=m: fmt_speedup(m.get(k, {}).get(f))  # noqa: E731
+            gap = r.get("oracle_gain_ratio", {})
             lines.append(
                 f"| {name} | {r['problems']} | {h['safe']:.2f} | {h['connected']:.2f} | "
-                f"{h.get('iou', float('nan')):.2f} | {h['area_ratio']:.2f} | "
+                f"{h['safe_and_connected']:.2f} | {_f(h.get('iou'))} | {h['area_ratio']:.2f} | "
+                f"{_f(h.get('efficient'))} | "
                 f"{sp('hrrt_star', 'first_solution_speedup')} | "
                 f"{sp('hrrt_star', 'near_optimal_speedup')} | "
                 f"{sp('hrrt_star_oracle', 'first_solution_speedup')} | "
                 f"{sp('hrrt_star_oracle', 'near_optimal_speedup')} | "
+                f"{_f(gap.get('first_solution_speedup'))} / "
+                f"{_f(gap.get('near_optimal_speedup'))} | "
                 f"{sp('informed_rrt_star', 'near_optimal_speedup')} |")
+        lines.append("")
+    checks = {n: r["ompl_check"] for n, r in summ["groups"].items() if "ompl_check" in r}
+    if checks:
+        lines += ["## The RRT* baseline against OMPL's RRTstar", "",
+                  "The same problems (the first few of each family), settings and budget; "
+                  "ratio = median over problems of OMPL's median iterations / ours (> 1: OMPL "
+                  "needs more, so our baseline is not a slow one). OMPL's iterations to 5 % are "
+                  f"known to {cfg['ompl_record_every']} iterations.", "",
+                  "| group | problems | runs | first iter OMPL / ours | 5 % iter OMPL / ours | "
+                  "ratio first | ratio 5 % | success OMPL / ours |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for n, c in checks.items():
+            lines.append(
+                f"| {n} | {c['problems']} | {c['runs']} | "
+                f"{_f(c['ompl_median_first_iter'], '{:.0f}')} / "
+                f"{_f(c['ours_median_first_iter'], '{:.0f}')} | "
+                f"{_f(c['ompl_median_near_optimal_iter'], '{:.0f}')} / "
+                f"{_f(c['ours_median_near_optimal_iter'], '{:.0f}')} | "
+                f"{fmt_speedup(c['first_solution_ratio'])} | "
+                f"{fmt_speedup(c['near_optimal_ratio'])} | "
+                f"{c['ompl_success']:.2f} / {c['ours_success']:.2f} |")
         lines.append("")
     return "\n".join(lines)

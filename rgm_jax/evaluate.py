@@ -39,6 +39,10 @@ class EvalConfig:
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)
     n_boot: int = 2000
     seed: int = 0
+    # OMPL's RRTstar on the first ``ompl_problems`` problems of each set (0: none), an outside
+    # check on the RRT* baseline; its hit iterations are known to ``ompl_record_every``.
+    ompl_problems: int = 4
+    ompl_record_every: int = 20
 
 
 def predict(state: train.TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
@@ -102,7 +106,8 @@ def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algori
                   cfg: EvalConfig, key: jax.Array) -> dict[str, np.ndarray]:
     """``cfg.seeds`` runs of ``algorithm`` on each problem: ``[S, B]`` arrays ``first_iter``
     (inf: no path), ``first_cost``, ``final_cost``, ``success`` and ``hit_<r>`` (iterations to
-    cost <= r x optimum, inf: never) for each target ratio. The keys depend only on ``key``,
+    cost <= r x optimum, inf: never) for each target ratio; ``cost_curve`` ``[S, B, R]``, the
+    best cost after every ``record_every`` (100) iterations. The keys depend only on ``key``,
     so two algorithms given the same key see the same seeds."""
     B = len(occ_BxHxW)
     keys = jax.random.split(key, (cfg.seeds, B))
@@ -112,10 +117,42 @@ def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algori
                                   opt_cost_B=np.asarray(opt_B, np.float32)))
     never = lambda it: np.where(np.asarray(it) < 0, np.inf, np.asarray(it, np.float64))  # noqa: E731
     out = dict(first_iter=never(r.first_iter), first_cost=np.asarray(r.first_cost),
-               final_cost=np.asarray(r.cost), success=np.asarray(r.success))
+               final_cost=np.asarray(r.cost), success=np.asarray(r.success),
+               cost_curve=np.asarray(r.cost_curve))
     for j, ratio in enumerate(cfg.target_ratios):
         out[f"hit_{ratio:g}"] = never(r.hit_iter[..., j])
     return out
+
+
+def ompl_runs(occ_BxHxW, start_Bx2, goal_Bx2, opt_B, cfg: EvalConfig, seed: int
+              ) -> dict[str, np.ndarray]:
+    """OMPL RRTstar (single thread, ``planner.ompl_peer``) with the RRT* settings of
+    ``planner_config("rrt_star", cfg)``: ``cfg.seeds`` runs on each of the B problems, the
+    fields of ``planning_runs`` as ``[S, B]`` arrays. ``hit_<r>`` is the first multiple of
+    ``cfg.ompl_record_every`` whose best path is within r x optimum (OMPL reports its best
+    cost only between solve calls), so it is late by less than that."""
+    from rgm_jax.planner.ompl_peer import rrt_star_ompl
+
+    pc = planner_config("rrt_star", cfg)
+    S, B = cfg.seeds, len(occ_BxHxW)
+    f = {k: np.full((S, B), np.inf) for k in ("first_iter", "first_cost", "final_cost")}
+    f |= {f"hit_{r:g}": np.full((S, B), np.inf) for r in cfg.target_ratios}
+    f["success"] = np.zeros((S, B), bool)
+    every = cfg.ompl_record_every
+    for b in range(B):
+        for k in range(S):
+            r = rrt_star_ompl(np.asarray(occ_BxHxW[b], bool), start_Bx2[b], goal_Bx2[b],
+                              pc.iterations, pc.step, pc.goal_radius, pc.goal_bias,
+                              seed * 100_003 + b * 1009 + k, every,
+                              rewire_factor=pc.rewire_factor, k_nearest=pc.neighbors == "knn")
+            if r["first_iter"] >= 0:
+                f["first_iter"][k, b], f["first_cost"][k, b] = r["first_iter"], r["first_cost"]
+            f["final_cost"][k, b], f["success"][k, b] = r["cost"], r["success"]
+            for ratio in cfg.target_ratios:
+                hit = np.flatnonzero(r["cost_curve"] <= ratio * opt_B[b])
+                if len(hit):
+                    f[f"hit_{ratio:g}"][k, b] = (hit[0] + 1) * every
+    return f
 
 
 def median_ratio(base_SxB, new_SxB) -> np.ndarray:
@@ -138,6 +175,17 @@ def speedup(base_SxB, new_SxB, key: jax.Array, n_boot: int = 2000) -> dict:
     # "nearest": no interpolation, so inf medians (only the new method got there) stay inf
     lo, hi = np.percentile(boot, [2.5, 97.5], method="nearest")
     return dict(median=float(np.median(r)), ci95=[float(lo), float(hi)], problems=int(len(r)))
+
+
+def gain_ratio(oracle, model) -> float | None:
+    """How far the model's median speedup falls short of the oracle's: oracle / model (1: as
+    good as the ground truth; the issue's goal is at most 1.5). None where either is missing;
+    inf where only the oracle reached its target on enough problems."""
+    if oracle is None or model is None:
+        return None
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.float64(oracle) / np.float64(model)
+    return None if np.isnan(r) else float(r)
 
 
 def efficient(metrics: dict, rrt_runs: dict, h_runs: dict, ratio: float = 1.05) -> np.ndarray:
@@ -188,6 +236,11 @@ def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, k
             continue
         out["runs"][name] = planning_runs(occ, start_Bx2, goal_Bx2, heur.get(which), opt, alg,
                                           cfg, k_plan)
+    n = min(cfg.ompl_problems, len(occ))
+    if n and "rrt_star" in out["runs"]:
+        seed = int(jax.random.randint(k_plan, (), 0, 2**30))
+        out["ompl"] = ompl_runs(occ[:n], start_Bx2[:n], goal_Bx2[:n], opt[:n], cfg, seed)
+        out["ompl_problems"] = np.arange(n)  # which problems of ``runs`` OMPL ran
     return out
 
 
@@ -218,4 +271,26 @@ def summarise(res: dict, key: jax.Array, cfg: EvalConfig = EvalConfig()) -> dict
             row["near_optimal_speedup"] = speedup(base["hit_1.05"], r["hit_1.05"], key,
                                                   cfg.n_boot)
         summ["methods"][name] = row
+    if {"hrrt_star", "hrrt_star_oracle"} <= set(summ["methods"]):
+        summ["oracle_gain_ratio"] = {
+            f: gain_ratio(summ["methods"]["hrrt_star_oracle"][f]["median"],
+                          summ["methods"]["hrrt_star"][f]["median"])
+            for f in ("first_solution_speedup", "near_optimal_speedup")}
+    if "ompl" in res:
+        # the same problems (the first n) and budgets: is our RRT* baseline a fair one?
+        idx = res["ompl_problems"]
+        ours = {k: v[:, idx] for k, v in base.items()}
+        summ["ompl_check"] = dict(
+            problems=len(idx), runs=int(res["ompl"]["first_iter"].size),
+            ompl_median_first_iter=float(np.median(res["ompl"]["first_iter"])),
+            ours_median_first_iter=float(np.median(ours["first_iter"])),
+            ompl_median_near_optimal_iter=float(np.median(res["ompl"]["hit_1.05"])),
+            ours_median_near_optimal_iter=float(np.median(ours["hit_1.05"])),
+            ompl_success=float(np.mean(res["ompl"]["success"])),
+            ours_success=float(np.mean(ours["success"])),
+            # OMPL's iterations over ours: > 1 means OMPL needs more, our baseline is not slow
+            first_solution_ratio=speedup(res["ompl"]["first_iter"], ours["first_iter"], key,
+                                         cfg.n_boot),
+            near_optimal_ratio=speedup(res["ompl"]["hit_1.05"], ours["hit_1.05"], key,
+                                       cfg.n_boot))
     return summ

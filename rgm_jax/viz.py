@@ -100,26 +100,10 @@ def _to_map(h_SxS, shape):
 
 def save_box_plots(path, runs: dict, names, methods, fields, budget: int) -> None:
     """One panel per field (e.g. first-solution iteration, iterations to within 5 %), boxes per
-    map and method side by side; runs that never got there are drawn at the budget."""
-    fig, axes = plt.subplots(1, len(fields), figsize=(5.5 * len(fields), 4), squeeze=False)
-    colors = ("tab:gray", "tab:orange", "tab:green", "tab:blue", "tab:purple")
-    for ax, field in zip(axes[0], fields, strict=True):
-        w = 0.8 / len(methods)
-        for j, m in enumerate(methods):
-            x = np.minimum(np.asarray(runs[m][field], np.float64), budget)  # [S, B]
-            pos = np.arange(len(names)) + (j - (len(methods) - 1) / 2) * w
-            bp = ax.boxplot([x[:, b] for b in range(len(names))], positions=pos, widths=w * 0.9,
-                            patch_artist=True, showfliers=False)
-            for patch in bp["boxes"]:
-                patch.set_facecolor(colors[j % len(colors)])
-            ax.plot([], [], color=colors[j % len(colors)], lw=6, label=m)
-        ax.set_xticks(np.arange(len(names)), names)
-        ax.set_ylabel(f"iterations ({field}; never = {budget})")
-        ax.set_yscale("log")
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    map and method side by side (``runs[method][field]``: ``[S, B]``, B = len(names))."""
+    save_iteration_boxes(path, {f: {m: {n: np.asarray(runs[m][f])[:, b]
+                                        for b, n in enumerate(names)} for m in methods}
+                                for f in fields}, budget)
 
 
 def save_speedup_boxes(path, ratios: dict, title: str = "") -> None:
@@ -150,6 +134,78 @@ def save_speedup_boxes(path, ratios: dict, title: str = "") -> None:
     ax.legend(fontsize=7, ncol=2)
     if title:
         ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def save_demo_trees(path, occ_BxHxW, start_Bx2, goal_Bx2, h_BxSxS, results: dict, names,
+                    labels, iterations: int) -> None:
+    """One row per problem: the map with the model's heuristic, then each planner's tree and
+    best path (``results[method]``: a ``PlanResult`` with trees, leaves ``[B, ...]``)."""
+    import jax
+
+    B, M = len(names), len(results)
+    fig, axes = plt.subplots(B, M + 1, figsize=(3 * (M + 1), 3 * B), squeeze=False)
+    for b in range(B):
+        shape = occ_BxHxW[b].shape
+        draw_plan(axes[b, 0], occ_BxHxW[b], start_Bx2[b], goal_Bx2[b],
+                  heuristic_HxW=_to_map(h_BxSxS[b], shape), title=f"{names[b]}: heuristic")
+        for j, (r, label) in enumerate(zip(results.values(), labels, strict=True)):
+            rb = jax.tree.map(lambda x, b=b: x[b], r)
+            L = int(rb.path_len)
+            cost = f"cost {float(rb.cost):.1f}" if bool(rb.success) else "no path yet"
+            draw_plan(axes[b, j + 1], occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], tree=rb.tree,
+                      path_Px2=np.asarray(rb.path)[:L] if L else None,
+                      heuristic_HxW=_to_map(h_BxSxS[b], shape) if "HRRT" in label else None,
+                      title=f"{label}, {iterations} it: {cost}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def save_convergence(path, ratio: dict, iterations: int) -> None:
+    """Best cost / optimum against iterations: ``ratio[label] = [S, B, R]`` (inf: no path
+    yet), the median over runs and problems with the interquartile band."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, r in ratio.items():
+        r = np.asarray(r, np.float64).reshape(-1, np.shape(r)[-1])
+        x = np.arange(1, r.shape[1] + 1) * iterations / r.shape[1]
+        q1, med, q3 = np.percentile(r, [25, 50, 75], axis=0, method="nearest")  # inf-safe
+        line, = ax.plot(x, np.where(np.isfinite(med), med, np.nan), label=label)
+        ok = np.isfinite(q3)
+        ax.fill_between(x[ok], q1[ok], q3[ok], color=line.get_color(), alpha=0.2)
+    ax.axhline(1.05, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("iterations")
+    ax.set_ylabel("best cost / exact optimum")
+    ax.set_ylim(0.98, 2.0)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def save_iteration_boxes(path, panels: dict, budget: int) -> None:
+    """``panels[title][method][group] = iterations [n]``: one panel per title, boxes per group
+    and method side by side; runs that never got there drawn at the budget."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    colors = ("tab:gray", "tab:orange", "tab:green", "tab:blue", "tab:purple")
+    for ax, (title, by_method) in zip(axes[0], panels.items(), strict=True):
+        groups = list(next(iter(by_method.values())))
+        w = 0.8 / len(by_method)
+        for j, (m, by_group) in enumerate(by_method.items()):
+            pos = np.arange(len(groups)) + (j - (len(by_method) - 1) / 2) * w
+            vals = [np.minimum(np.asarray(by_group[g], np.float64), budget) for g in groups]
+            bp = ax.boxplot(vals, positions=pos, widths=w * 0.9, patch_artist=True,
+                            showfliers=False)
+            for patch in bp["boxes"]:
+                patch.set_facecolor(colors[j % len(colors)])
+            ax.plot([], [], color=colors[j % len(colors)], lw=6, label=m)
+        ax.set_xticks(np.arange(len(groups)), groups)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"iterations (never = {budget})")
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

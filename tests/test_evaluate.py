@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from rgm_jax import evaluate, geometry
+from rgm_jax.eval_suite import spread_over_maps
 
 
 def _wall_map():
@@ -74,3 +75,30 @@ def test_planning_with_an_oracle_heuristic():
         assert np.all(r["hit_1.1"] >= r["first_iter"])
     # the narrow corridor round the wall is where the optimum lies: sampling it is faster
     assert np.median(hr["hit_1.05"]) < np.median(rrt["hit_1.05"])
+
+
+def test_ompl_runs_on_the_oracle_problems():
+    pytest.importorskip("ompl")
+    occ = np.zeros((2, 32, 32), bool)
+    occ[:, 4:28, 15:17] = True
+    s = np.array([[4.5, 16.5], [4.5, 6.5]])
+    g = np.array([[27.5, 16.5], [27.5, 26.5]])
+    opt = evaluate.optimal_costs(occ, s, g)
+    cfg = evaluate.EvalConfig(seeds=2, iterations=1000, ompl_record_every=20)
+    r = evaluate.ompl_runs(occ, s, g, opt, cfg, seed=3)
+    assert r["first_iter"].shape == r["hit_1.05"].shape == r["success"].shape == (2, 2)
+    ok = r["success"]
+    assert ok.all() and np.all(r["final_cost"] >= opt - 1e-3)  # never below the optimum
+    hit = r["hit_1.05"]
+    assert np.all(hit >= r["first_iter"]) and np.all(hit[np.isfinite(hit)] % 20 == 0)
+    assert np.all(r["hit_1.01"] >= r["hit_1.05"])
+
+
+def test_spread_over_maps_and_gain_ratio():
+    ids = np.array([0, 0, 0, 1, 1, 2])
+    assert spread_over_maps(ids, 4).tolist() == [0, 3, 5, 1]  # firsts, then seconds
+    assert sorted(spread_over_maps(ids, 99).tolist()) == list(range(6))
+    assert evaluate.gain_ratio(3.0, 2.0) == 1.5
+    assert evaluate.gain_ratio(None, 2.0) is None and evaluate.gain_ratio(3.0, None) is None
+    assert evaluate.gain_ratio(np.inf, 2.0) == np.inf
+

@@ -184,6 +184,9 @@ def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
     assert fam["oracle_heuristic"]["iou"] == 1.0  # the oracle is the ground truth itself
     assert 0 <= fam["heuristic"]["safe"] <= 1
     assert summ["groups"]["seen"]["first_solution_speedup"]["problems"] <= 3
+    oc = summ["groups"]["seen"]["ompl_check"]  # OMPL ran the first problems of each family
+    assert oc["problems"] == 3 * len(summ["families"]) and oc["runs"] == 2 * oc["problems"]
+    assert 0 <= oc["ompl_success"] <= 1 and "oracle_gain_ratio" in fam
     assert "| bugtrap | 3 |" in (out / "eval.md").read_text()
     assert (out / "eval_speedups.png").read_bytes()[:4] == b"\x89PNG"
 

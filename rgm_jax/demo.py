@@ -1,0 +1,243 @@
+"""``rgm-jax demo``: the whole pipeline in a few minutes on a CPU, written up as a report.
+
+Builds the test problems of the families the model never trained on (forest, maze), loads the
+shipped ``checkpoints/small`` (or trains a short run from scratch with ``train=True``), draws
+its heuristics, runs RRT*, HRRT* with the model's heuristic and HRRT* with the ground truth
+(the oracle) on every problem and seed in one batched call per method, and writes
+``report.md``, ``summary.json`` and the figures into ``out``.
+
+The demo's test problems are the small dataset's own (same seed, same per-map keys), so its
+numbers are a slice of ``rgm-jax eval``'s on the unseen group.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from rgm_jax import data, eval_suite, evaluate, maps
+from rgm_jax.io_utils import write_json_atomic
+
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "small"
+METHODS = ("rrt_star", "hrrt_star", "hrrt_star_oracle")
+LABELS = {"rrt_star": "RRT*", "hrrt_star": "HRRT* (model)", "hrrt_star_oracle":
+          "HRRT* (ground truth)"}
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoConfig:
+    per_family: int = 16  # test problems per unseen family (all of the demo's)
+    seeds: int = 8  # runs per problem and method
+    iterations: int = 3000
+    tree_iterations: int = 600  # the tree pictures: where each planner put its nodes early on
+    featured: int = 2  # problems per family drawn with their trees
+    train_steps: int = 300  # with train=True
+    seed: int = 0
+    preset: str = "small"  # data, model and run presets (tests use "tiny")
+
+
+def dataset_config(train: bool, preset: str = "small") -> data.DatasetConfig:
+    """The first two test maps of each unseen family of the small preset (all families with
+    ``train``, whose held-out evaluation needs the seen ones), plus, with ``train``, a tenth of
+    its training maps. The same per-map keys, so the same maps and problems as the small
+    dataset's (the ground truth is recomputed, with other random streams)."""
+    small = data.PRESETS[preset]
+    split = maps.MapSplit()
+    test = tuple(dataclasses.replace(p, maps=min(p.maps, 2)) for p in small.parts
+                 if p.split == "test" and (train or p.family in split.unseen))
+    trn = tuple(dataclasses.replace(p, maps=max(1, p.maps // 10))
+                for p in small.parts if p.split == "train") if train else ()
+    name = "demo-train" if train else "demo"
+    return dataclasses.replace(small, name=f"{name}-{preset}", parts=trn + test)
+
+
+def _train(data_dir: Path, out: Path, cfg: DemoConfig, progress: bool):
+    from rgm_jax import train, train_loop
+
+    steps = cfg.train_steps
+    run = dataclasses.replace(train_loop.RUN_PRESETS[cfg.preset], steps=steps, seed=cfg.seed,
+                              save_every=steps, eval_every=steps, figure_every=steps)
+    model = train.PRESETS[cfg.preset]
+    # a rerun of the same demo continues (or just reloads) its run instead of refusing it
+    res = train_loop.fit(run, model, train.HYPER_PRESETS[cfg.preset], data_dir, out,
+                         resume=(out / "config.json").exists(), progress=progress)
+    return res["state"], dict(step=res["step"], run=dataclasses.asdict(run))
+
+
+def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = DemoConfig(),
+             progress: bool = True) -> dict:
+    """Run the demo into ``out`` (created; its data and run folders are reused by a rerun).
+    Returns the summary written to ``out/summary.json``."""
+    from tqdm import tqdm
+
+    from rgm_jax import checkpoint as ckpt
+    from rgm_jax import viz
+
+    path = Path(checkpoint) if checkpoint else SHIPPED
+    if not train and not path.exists():  # before minutes of data building, not after
+        raise FileNotFoundError(f"{path}: no checkpoint there (the shipped one lives in the "
+                                "repository's checkpoints/small); pass --checkpoint DIR or "
+                                "--train")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    times = {}
+    t0 = time.perf_counter()
+    dcfg = dataset_config(train, cfg.preset)
+    data_dir = out / dcfg.name
+    data.build(dcfg, data_dir, progress=progress)
+    times["data_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if train:
+        state, meta = _train(data_dir, out / "run", cfg, progress)
+        source = f"trained here for {meta['step']} steps ({out / 'run'})"
+    else:
+        state, meta = ckpt.load(path)
+        source = f"{path} (step {meta['step']})"
+    times["model_s"] = time.perf_counter() - t0
+    radius = (meta.get("run") or {}).get("disk_radius", 2.0)
+
+    sets = {f: s for f, s in eval_suite.dataset_sets(data_dir, cfg.per_family).items()
+            if s["group"] == "unseen"}
+    fams = list(sets)
+    cat = lambda k: np.concatenate([sets[f][k] for f in fams])  # noqa: E731
+    occ, start, goal, oracle = cat("occ"), cat("start"), cat("goal"), cat("oracle")
+    B = len(occ)
+    fam_of = np.concatenate([[f] * len(sets[f]["occ"]) for f in fams])
+    ecfg = evaluate.EvalConfig(seeds=cfg.seeds, iterations=cfg.iterations, seed=cfg.seed,
+                               ompl_problems=0)
+
+    t0 = time.perf_counter()
+    key = jax.random.key(cfg.seed)
+    bar = tqdm(total=len(METHODS) + 2, desc="demo: heuristics and planning",
+               disable=not progress)
+    res = evaluate.evaluate_problems(state, occ, start, goal, key, oracle_BxSxS=oracle,
+                                     disk_radius=radius, cfg=ecfg, methods=())
+    bar.update(2)
+    k_plan = jax.random.split(key)[1]
+    heur = {"hrrt_star": res["heuristic"], "hrrt_star_oracle": oracle, "rrt_star": None}
+    runs = {}
+    for m in METHODS:
+        bar.set_postfix_str(LABELS[m])
+        alg = evaluate.METHODS[m][0]
+        runs[m] = evaluate.planning_runs(occ, start, goal, heur[m], res["opt_cost"], alg, ecfg,
+                                         k_plan)
+        bar.update(1)
+    bar.close()
+    times["plan_s"] = time.perf_counter() - t0
+    res["runs"] = runs
+
+    t0 = time.perf_counter()
+    summ = evaluate.summarise(res, jax.random.fold_in(key, 1), ecfg)
+    per_family = {}
+    for f in fams:
+        sel = fam_of == f
+        sub = dict(metrics={k: v[sel] for k, v in res["metrics"].items()},
+                   opt_cost=res["opt_cost"][sel],
+                   runs={m: {k: v[:, sel] for k, v in r.items()} for m, r in runs.items()})
+        per_family[f] = evaluate.summarise(sub, jax.random.fold_in(key, 2), ecfg)
+    figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, state, cfg, radius,
+                       viz)
+    times["figures_s"] = time.perf_counter() - t0
+    summary = eval_suite.json_safe(dict(
+        date=datetime.datetime.now().isoformat(timespec="seconds"),
+        machine=f"{platform.machine()} {jax.default_backend()}, {jax.device_count()} device(s)",
+        model=source, step=meta["step"], families=fams, problems=B,
+        config=dataclasses.asdict(cfg) | dict(heuristic_prob=ecfg.heuristic_prob),
+        all=summ, per_family=per_family, times=times, figures=figures))
+    write_json_atomic(out / "summary.json", summary)
+    (out / "report.md").write_text(report(summary))
+    return summary
+
+
+def _figures(out, occ, start, goal, res, oracle, fam_of, fams, state, cfg, radius, viz):
+    from rgm_jax.planner import plan_batch
+
+    idx = np.concatenate([np.flatnonzero(fam_of == f)[:cfg.featured] for f in fams])
+    trees = {}
+    for m in ("rrt_star", "hrrt_star"):
+        pc = evaluate.planner_config(m, evaluate.EvalConfig(iterations=cfg.tree_iterations))
+        pc = pc.replace(keep_tree=True, max_path=None, record_every=cfg.tree_iterations)
+        h = res["heuristic"][idx] if pc.uses_heuristic else None
+        trees[m] = jax.device_get(plan_batch(occ[idx], start[idx], goal[idx], h,
+                                             jax.random.split(jax.random.key(cfg.seed + 7),
+                                                              len(idx)), pc))
+    viz.save_demo_trees(out / "trees.png", occ[idx], start[idx], goal[idx],
+                        res["heuristic"][idx], trees, [f"{fam_of[b]} #{b}" for b in idx],
+                        [LABELS[m] for m in trees], cfg.tree_iterations)
+    viz.save_convergence(out / "convergence.png",
+                         {LABELS[m]: r["cost_curve"] / res["opt_cost"][None, :, None]
+                          for m, r in res["runs"].items()},
+                         cfg.iterations)
+    panels = {title: {LABELS[m]: {f: r[k][:, fam_of == f].ravel() for f in fams}
+                      for m, r in res["runs"].items()}
+              for title, k in (("first solution", "first_iter"),
+                               ("within 5 % of the optimum", "hit_1.05"))}
+    viz.save_iteration_boxes(out / "boxes.png", panels, cfg.iterations)
+    viz.save_four_maps(out / "heuristics.png", occ[idx], start[idx], goal[idx],
+                       res["heuristic"][idx], oracle[idx], [f"{fam_of[b]} #{b}" for b in idx])
+    return ["heuristics.png", "trees.png", "convergence.png", "boxes.png"]
+
+
+def report(s: dict) -> str:
+    """``report.md`` from the summary."""
+    a, h = s["all"], s["all"]["heuristic"]
+    c = s["config"]
+    fs = lambda m, f: eval_suite.fmt_speedup(a["methods"][m].get(f))  # noqa: E731
+    it = lambda v: "never" if v in ("inf", None) else f"{v:.0f}"  # noqa: E731
+    lines = [
+        "# rgm-jax demo", "",
+        f"{s['date']}, {s['machine']}. Model: {s['model']}.", "",
+        f"{s['problems']} test problems of the families the model never trained on "
+        f"({', '.join(s['families'])}), {c['seeds']} seeds each, {c['iterations']} iterations; "
+        f"HRRT* samples the heuristic with probability {c['heuristic_prob']}. Speedup = median "
+        "over problems of (median RRT* iterations / median HRRT* iterations), 95 % bootstrap "
+        "interval; `inf`: only HRRT* got there within the budget.", "",
+        "| method | median first-solution iteration | median iterations to within 5 % | "
+        "first-solution speedup | within-5 % speedup | success at the budget |",
+        "| --- | --- | --- | --- | --- | --- |"]
+    for m, r in a["methods"].items():
+        sp = ("-", "-") if m == "rrt_star" else (fs(m, "first_solution_speedup"),
+                                                 fs(m, "near_optimal_speedup"))
+        lines.append(f"| {LABELS[m]} | {it(r['median_first_iter'])} | "
+                     f"{it(r['median_near_optimal_iter'])} | {sp[0]} | {sp[1]} | "
+                     f"{r['success'][str(c['iterations'])]:.2f} |")
+    lines += [
+        "", f"The model's heuristics: IoU with the ground truth {h['iou']:.2f}, "
+        f"{h['mass_on_obstacles']:.1%} of their mass on obstacles, safe (no cell above 0.5 on "
+        f"an obstacle) {h['safe']:.0%}, connected start to goal {h['connected']:.0%}, "
+        f"efficient (safe, connected and faster to 5 %) {h['efficient']:.0%}.", "",
+        "Per family:", "", "| family | IoU | HRRT* first | HRRT* 5 % | oracle first | "
+        "oracle 5 % |", "| --- | --- | --- | --- | --- | --- |"]
+    for f, r in s["per_family"].items():
+        g = lambda m, k, r=r: eval_suite.fmt_speedup(r["methods"][m].get(k))  # noqa: E731
+        lines.append(f"| {f} | {r['heuristic']['iou']:.2f} | "
+                     f"{g('hrrt_star', 'first_solution_speedup')} | "
+                     f"{g('hrrt_star', 'near_optimal_speedup')} | "
+                     f"{g('hrrt_star_oracle', 'first_solution_speedup')} | "
+                     f"{g('hrrt_star_oracle', 'near_optimal_speedup')} |")
+    captions = {
+        "heuristics.png": "Top: the model's heuristic (yellow) on some of the problems; "
+                          "bottom: the ground truth it was trained to draw.",
+        "trees.png": f"RRT* and HRRT* after {c['tree_iterations']} iterations, same seed: the "
+                     "tree (grey), the best path (green).",
+        "convergence.png": "Best cost / exact optimum against iterations: median over every "
+                           "problem and seed, shaded between the quartiles (a run without a "
+                           "path yet counts as infinite).",
+        "boxes.png": "Iterations to the first solution and to within 5 % of the optimum per "
+                     "family (runs that never got there drawn at the budget).",
+    }
+    for f in s["figures"]:
+        lines += ["", f"![{f}]({f})", "", captions[f]]
+    t = s["times"]
+    lines += ["", f"Time: data {t['data_s']:.0f} s, model {t['model_s']:.0f} s, heuristics "
+              f"and planning {t['plan_s']:.0f} s, figures {t['figures_s']:.0f} s. The full "
+              "evaluation (every family, MPD, Informed RRT*, OMPL) is `rgm-jax eval`; its "
+              "results are in experiments/RESULTS.md."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,54 @@
+"""``rgm-jax demo`` end to end at the tiny preset: it trains, plans, reports, and a rerun
+reuses its data and run and reports the same numbers."""
+
+import json
+
+import pytest
+
+from rgm_jax import demo
+from rgm_jax.cli import main
+from rgm_jax.eval_suite import fmt_speedup
+
+CFG = demo.DemoConfig(preset="tiny", per_family=2, seeds=2, iterations=300, tree_iterations=100,
+                      featured=1, train_steps=2)
+
+
+@pytest.fixture(scope="module")
+def demo_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    return out, demo.run_demo(out, train=True, cfg=CFG, progress=False)
+
+
+def test_report_and_summary(demo_out):
+    out, s = demo_out
+    assert s == json.loads((out / "summary.json").read_text())
+    assert s["families"] == ["forest", "maze"] and s["step"] == 2
+    assert s["problems"] == sum(r["problems"] for r in s["per_family"].values()) > 0
+    assert set(s["all"]["methods"]) == set(demo.METHODS)
+    for f in s["figures"]:
+        assert (out / f).read_bytes()[:4] == b"\x89PNG", f
+    rep = (out / "report.md").read_text()
+    hr = s["all"]["methods"]["hrrt_star"]
+    # the report shows the summary's numbers, not numbers of its own
+    assert f"| {fmt_speedup(hr['first_solution_speedup'])} |" in rep
+    assert f"IoU with the ground truth {s['all']['heuristic']['iou']:.2f}" in rep
+    assert all(f"![{f}]({f})" in rep for f in s["figures"])
+
+
+def test_rerun_reuses_data_and_run_and_reports_the_same(demo_out):
+    out, s = demo_out
+    shards = {f: f.stat().st_mtime_ns for f in out.glob("demo-*/*.npz")}
+    again = demo.run_demo(out, train=True, cfg=CFG, progress=False)
+    drop = lambda d: {k: v for k, v in d.items() if k not in ("date", "times")}  # noqa: E731
+    assert drop(again) == drop(s)
+    assert shards and shards == {f: f.stat().st_mtime_ns for f in out.glob("demo-*/*.npz")}
+
+
+def test_cli_bad_input(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--train", "--checkpoint", "x"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(["demo", "--out", str(tmp_path), "--checkpoint", str(tmp_path / "nope"),
+                 "--per-family", "1", "--seeds", "1", "--iterations", "100",
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "nope: no checkpoint there" in err and err.count("\n") == 1
