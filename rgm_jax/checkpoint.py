@@ -6,11 +6,15 @@ A checkpoint directory ``<dir>/<step>/`` holds two items: ``state`` (the TrainSt
 and whatever the caller adds, e.g. the run config). Orbax writes a step to a temporary
 directory and renames it when complete, so a killed save never leaves a step that restores
 half-written; saves are synchronous because the training loop donates the state's buffers to
-the next step right after saving.
+the next step right after saving. After a save, ``<dir>/sha256/<step>.json`` records the hash
+of every file of the step; a restore checks them first, so a truncated or corrupt checkpoint
+is reported by path (with the other steps offered) before orbax reads a byte of it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from pathlib import Path
 
@@ -21,9 +25,15 @@ import orbax.checkpoint as ocp
 from flax import serialization
 
 from rgm_jax import train
+from rgm_jax.io_utils import write_json_atomic
 from rgm_jax.train import Hyper, ModelConfig, TrainState
 
 _OPT = ("g_opt", "d1_opt", "d2_opt")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint step that cannot be restored: unreadable, truncated, or arrays that do not
+    match its model config. The message names the step's path and the other steps there."""
 
 
 def _to_tree(state: TrainState, optimizer: bool = True) -> dict:
@@ -74,6 +84,10 @@ class Checkpoints:
             self._mngr.save(step, args=ocp.args.Composite(
                 state=ocp.args.StandardSave(_to_tree(state, optimizer)),
                 meta=ocp.args.JsonSave(meta_of(state, optimizer=optimizer, **extra))))
+            write_hashes(self.dir, step)
+            for old in (self.dir / "sha256").glob("*.json"):  # of steps max_to_keep removed
+                if old.stem.isdigit() and not (self.dir / old.stem).is_dir():
+                    old.unlink()
         return self.dir / str(step)
 
     def steps(self) -> list[int]:
@@ -87,19 +101,44 @@ class Checkpoints:
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"{self.dir}: no checkpoint to restore")
-        meta = self._mngr.restore(step, args=ocp.args.Composite(
-            meta=ocp.args.JsonRestore()))["meta"]
-        config, hyper = ModelConfig.from_json(meta["model"]), Hyper(**meta["hyper"])
+        bad = verify_hashes(self.dir, step)
+        if bad:
+            raise self._broken(step, f"{bad} is missing, truncated or changed since it was "
+                               "saved (its sha256 does not match)")
+        try:
+            meta = self._mngr.restore(step, args=ocp.args.Composite(
+                meta=ocp.args.JsonRestore()))["meta"]
+            config, hyper = ModelConfig.from_json(meta["model"]), Hyper(**meta["hyper"])
+        except Exception as e:  # noqa: BLE001 - orbax and tensorstore raise many kinds
+            raise self._broken(step, "its meta (model config) is unreadable", e) from e
         _, abstract = _abstract_tree(config, hyper)
         if not meta.get("optimizer", True):
             abstract = {k: v for k, v in abstract.items() if k not in _OPT}
         # Hyperparameters added since the checkpoint was written take their defaults.
         abstract["hyper"] = {k: abstract["hyper"][k] for k in meta["hyper"]}
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, abstract)
-        tree = self._mngr.restore(step, args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(abstract)))["state"]
+        try:
+            tree = self._mngr.restore(step, args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(abstract)))["state"]
+        except Exception as e:  # noqa: BLE001
+            raise self._broken(step, "its arrays are unreadable or truncated", e) from e
+        # orbax hands back the arrays as saved, whatever shapes were asked for
+        for (path, want), got in zip(jax.tree_util.tree_flatten_with_path(abstract)[0],
+                                     jax.tree.leaves(tree), strict=True):
+            if tuple(want.shape) != tuple(np.shape(got)):
+                raise self._broken(step, "its arrays do not match its model config "
+                                   f"({jax.tree_util.keystr(path)}: saved {np.shape(got)}, "
+                                   f"config wants {tuple(want.shape)})")
         tree["hyper"] = serialization.to_state_dict(hyper.as_arrays()) | tree["hyper"]
         return _from_tree(tree, config, hyper), meta
+
+    def _broken(self, step: int, what: str, e: Exception | None = None) -> CheckpointError:
+        why = f" ({type(e).__name__}: {str(e).splitlines()[0][:200]})" if e else ""
+        others = [s for s in self.steps() if s != step]
+        offer = (f"; the other steps here, {others}, may be good: load one with step=N, or "
+                 f"delete {self.dir / str(step)} and --resume from the latest of them"
+                 if others else "; there is no other step here")
+        return CheckpointError(f"{self.dir / str(step)}: {what}{why}{offer}")
 
     def close(self) -> None:
         self._mngr.close()
@@ -109,6 +148,37 @@ class Checkpoints:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _sha256(f: Path) -> str:
+    h = hashlib.sha256()
+    with open(f, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_hashes(directory: str | os.PathLike, step: int) -> Path:
+    """Record the sha256 of every file of ``directory/step`` in ``directory/sha256/step.json``."""
+    d = Path(directory)
+    files = sorted(f for f in (d / str(step)).rglob("*") if f.is_file())
+    out = d / "sha256" / f"{step}.json"
+    write_json_atomic(out, {str(f.relative_to(d / str(step))): _sha256(f) for f in files})
+    return out
+
+
+def verify_hashes(directory: str | os.PathLike, step: int) -> str | None:
+    """The first file of ``directory/step`` whose hash differs from the record (or that is
+    gone), None if all match or there is no record (a checkpoint from before records)."""
+    d = Path(directory)
+    rec = d / "sha256" / f"{step}.json"
+    if not rec.exists():
+        return None
+    for name, digest in json.loads(rec.read_text()).items():
+        f = d / str(step) / name
+        if not f.is_file() or _sha256(f) != digest:
+            return str(f)
+    return None
 
 
 def load(path: str | os.PathLike, step: int | None = None) -> tuple[TrainState, dict]:

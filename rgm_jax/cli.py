@@ -285,10 +285,17 @@ def cmd_eval(a: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments answer with one line (not the usage block) and exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from rgm_jax.planner.config import ALGORITHMS
 
-    p = argparse.ArgumentParser(prog="rgm-jax", description=__doc__)
+    p = _Parser(prog="rgm-jax", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
 
     pl = sub.add_parser("plan", help="plan on one map (PNG, .npy, .npz or MovingAI .map)")
@@ -398,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)
-    except (ValueError, FileNotFoundError, FileExistsError) as e:
+    except (ValueError, OSError) as e:  # bad input, missing or unreadable files
         print(f"rgm-jax {args.cmd}: error: {e}", file=sys.stderr)
         return 2
 

@@ -84,15 +84,54 @@ def test_plan_command_writes_a_valid_result(tmp_path, capsys):
     assert res["nodes"] > 1
 
 
-def test_plan_command_reports_bad_input(tmp_path, occ, capsys):
-    m = tmp_path / "m.npy"
-    np.save(m, occ)
-    rc = main(["plan", "--map", str(m), "--start", "1.5,1.5", "--goal", "40,3",
-               "--out", str(tmp_path / "o")])
+# (what is wrong, arguments after the command, a piece of the one-line answer)
+BAD = [
+    ("missing map", ["plan", "--map", "{d}/missing.png", "--start", "1,1", "--goal", "2,2"],
+     "missing.png: no such map file"),
+    ("not an image", ["plan", "--map", "{d}/junk.png", "--start", "1,1", "--goal", "2,2"],
+     "junk.png: not a readable image"),
+    ("empty .map", ["plan", "--map", "{d}/empty.map", "--start", "1,1", "--goal", "2,2"],
+     "empty.map: MovingAI header"),
+    ("all obstacle", ["plan", "--map", "{d}/full.npy", "--start", "1.5,1.5", "--goal", "5,5"],
+     "full.npy: every cell is an obstacle"),
+    ("goal off the map", ["plan", "--map", "{d}/m.npy", "--start", "1.5,1.5", "--goal", "40,3"],
+     "goal_Bx2[0] = [40.0, 3.0] lies outside the 20 x 12 map"),
+    ("start off the map", ["plan", "--map", "{d}/m.npy", "--start=-1,1", "--goal", "1.5,1.5"],
+     "start_Bx2[0] = [-1.0, 1.0] lies outside"),
+    ("start in an obstacle", ["plan", "--map", "{d}/m.npy", "--start", "{wall}", "--goal",
+                              "1.5,1.5"], "lies in an obstacle cell"),
+    ("start equals goal", ["plan", "--map", "{d}/m.npy", "--start", "1.5,1.5", "--goal",
+                           "1.5,1.5"], "equals --goal"),
+    ("a 3-D heuristic", ["plan", "--map", "{d}/m.npy", "--start", "1.5,1.5", "--goal",
+                         "18.5,10.5", "--heuristic", "{d}/h3.npy"], "must be 2-D"),
+    ("no checkpoint", ["plan", "--map", "{d}/m.npy", "--start", "1.5,1.5", "--goal",
+                       "18.5,10.5", "--run", "{d}"], "no orbax checkpoint steps"),
+    ("bad planner setting", ["plan", "--map", "{d}/m.npy", "--start", "1.5,1.5", "--goal",
+                             "18.5,10.5", "--iterations", "0"], "iterations=0"),
+    ("unknown preset", ["train", "--preset", "huge", "--data", "{d}", "--out", "{d}/r"],
+     "invalid choice: 'huge'"),
+    ("not a number", ["plan", "--map", "{d}/m.npy", "--start", "a,b", "--goal", "1,1"],
+     "expected X,Y"),
+]
+
+
+@pytest.mark.parametrize("what,args,answer", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_answers_in_one_line(tmp_path, occ, capsys, what, args, answer):
+    np.save(tmp_path / "m.npy", occ)
+    np.save(tmp_path / "full.npy", np.ones((8, 8), bool))
+    np.save(tmp_path / "h3.npy", np.zeros((2, 12, 20), np.float32))
+    (tmp_path / "junk.png").write_bytes(b"not a png")
+    (tmp_path / "empty.map").write_text("")
+    r, c = np.argwhere(occ)[0]
+    fill = lambda a: a.format(d=tmp_path, wall=f"{c + 0.5},{r + 0.5}")  # noqa: E731
+    argv = [fill(a) for a in args] + (["--out", str(tmp_path / "o")] if args[0] == "plan"
+                                      else [])
+    try:
+        rc = main(argv)
+    except SystemExit as e:  # argparse's own checks exit from inside parse_args
+        rc = e.code
     err = capsys.readouterr().err
-    assert rc == 2
-    assert "goal_Bx2[0] = [40.0, 3.0] lies outside the 20 x 12 map" in err
+    assert rc == 2, what
+    assert answer in err and err.count("\n") == 1, err  # one line, no traceback
     assert not (tmp_path / "o" / "result.json").exists()
-    rc = main(["plan", "--map", str(tmp_path / "missing.png"), "--start", "1,1", "--goal", "2,2",
-               "--out", str(tmp_path / "o")])
-    assert rc == 2 and "missing.png: no such map file" in capsys.readouterr().err
+

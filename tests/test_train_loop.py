@@ -210,3 +210,32 @@ def test_heuristic_and_plan_with_a_checkpoint_on_a_map_of_another_size(full_run,
     assert main(["heuristic", "--run", run, *same, "--out", str(tmp_path / "x")]) == 2
     assert main(["plan", *same, "--out", str(tmp_path / "y")]) == 2
     assert main(["plan", *common, "--run", run, "--heuristic", "h.png", "--out", "x"]) == 2
+
+
+def test_a_corrupt_checkpoint_is_named_and_the_other_steps_offered(dataset, full_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(full_run[0], run)
+    ck = run / "checkpoints"
+    assert sorted(int(p.stem) for p in (ck / "sha256").glob("*.json")) == [3, 6]
+    big = max((ck / "6").rglob("*"), key=lambda f: f.stat().st_size if f.is_file() else 0)
+    big.write_bytes(big.read_bytes()[:50])  # a save cut short
+    with pytest.raises(checkpoint.CheckpointError) as e:
+        checkpoint.load(run)
+    assert str(big) in str(e.value) and "[3]" in str(e.value)
+    state, meta = checkpoint.load(run, step=3)  # the offered step is good
+    assert meta["step"] == 3 and int(state.step) == 3
+    with pytest.raises(checkpoint.CheckpointError, match="may be good"):  # resume says so
+        train_loop.fit(RUN, MODEL, HYPER, dataset, run, resume=True, progress=False)
+
+
+
+def test_a_checkpoint_that_does_not_match_its_config(full_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(full_run[0], run)
+    shutil.rmtree(run / "checkpoints" / "sha256")  # as a checkpoint from before the records
+    meta = run / "checkpoints" / "6" / "meta" / "metadata"
+    m = json.loads(meta.read_text())
+    m["model"]["dec_widths"] = [w * 2 for w in m["model"]["dec_widths"]]
+    meta.write_text(json.dumps(m))
+    with pytest.raises(checkpoint.CheckpointError, match="do not match its model config"):
+        checkpoint.load(run)
