@@ -127,10 +127,17 @@ def _check_same_run(old: dict, new: dict, path: Path) -> None:
 
 
 def _truncate_metrics(path: Path, step: int) -> None:
-    """Drop the lines a killed run logged after its last checkpoint (atomically)."""
+    """Drop the lines a killed run logged after its last checkpoint (atomically), and a last
+    line the kill tore in half."""
     if not path.exists():
         return
-    keep = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["step"] <= step]
+    keep = []
+    for ln in path.read_text().splitlines():
+        try:
+            if json.loads(ln)["step"] <= step:
+                keep.append(ln)
+        except json.JSONDecodeError:  # only ever the last line: a write cut short
+            continue
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     with os.fdopen(fd, "w") as f:
         f.write("".join(ln + "\n" for ln in keep))
