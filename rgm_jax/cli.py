@@ -132,7 +132,8 @@ def cmd_demo(a: argparse.Namespace) -> int:
         raise ValueError("pass --train or --checkpoint, not both")
     over = dict(per_family=a.per_family, seeds=a.seeds, iterations=a.iterations,
                 train_steps=a.steps)
-    cfg = dataclasses.replace(demo.DemoConfig(), **{k: v for k, v in over.items() if v})
+    cfg = dataclasses.replace(demo.DemoConfig(),
+                              **{k: v for k, v in over.items() if v is not None})
     s = demo.run_demo(a.out, train=a.train, checkpoint=a.checkpoint, cfg=cfg,
                       progress=not a.no_progress)
     hr = s["all"]["methods"]["hrrt_star"]

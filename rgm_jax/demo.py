@@ -41,6 +41,16 @@ class DemoConfig:
     seed: int = 0
     preset: str = "small"  # data, model and run presets (tests use "tiny")
 
+    def __post_init__(self):
+        for f in ("per_family", "seeds", "iterations", "tree_iterations", "featured",
+                  "train_steps"):
+            if not isinstance(getattr(self, f), int) or getattr(self, f) < 1:
+                raise ValueError(f"DemoConfig.{f}={getattr(self, f)!r}: a positive int")
+        if self.iterations % 100:
+            raise ValueError(f"DemoConfig.iterations={self.iterations}: a multiple of 100")
+        if self.preset not in data.PRESETS:
+            raise ValueError(f"DemoConfig.preset={self.preset!r}: one of {sorted(data.PRESETS)}")
+
 
 def dataset_config(train: bool, preset: str = "small") -> data.DatasetConfig:
     """The first two test maps of each unseen family of the small preset (all families with

@@ -44,6 +44,18 @@ class EvalConfig:
     ompl_problems: int = 4
     ompl_record_every: int = 20
 
+    def __post_init__(self):
+        if not (isinstance(self.iterations, int) and self.iterations > 0
+                and self.iterations % 100 == 0):
+            raise ValueError(f"EvalConfig.iterations={self.iterations!r}: a positive multiple "
+                             "of 100 (the planner records its best cost every 100)")
+        if 1.05 not in self.target_ratios:
+            raise ValueError(f"EvalConfig.target_ratios={self.target_ratios}: must hold 1.05 "
+                             "(the near-optimal speedup is to within 5 %)")
+        if self.seeds < 1 or self.ompl_problems < 0 or self.iterations % self.ompl_record_every:
+            raise ValueError("EvalConfig: seeds >= 1, ompl_problems >= 0, and iterations a "
+                             "multiple of ompl_record_every")
+
 
 def predict(state: train.TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
             disk_radius: float = 2.0, batch: int = 64) -> np.ndarray:
@@ -237,11 +249,22 @@ def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, k
         out["runs"][name] = planning_runs(occ, start_Bx2, goal_Bx2, heur.get(which), opt, alg,
                                           cfg, k_plan)
     n = min(cfg.ompl_problems, len(occ))
-    if n and "rrt_star" in out["runs"]:
+    if n and "rrt_star" in out["runs"] and not _has_ompl():
+        import warnings
+
+        warnings.warn("OMPL is not installed (pip install ompl): no OMPL check in this "
+                      "evaluation", stacklevel=2)
+    elif n and "rrt_star" in out["runs"]:
         seed = int(jax.random.randint(k_plan, (), 0, 2**30))
         out["ompl"] = ompl_runs(occ[:n], start_Bx2[:n], goal_Bx2[:n], opt[:n], cfg, seed)
         out["ompl_problems"] = np.arange(n)  # which problems of ``runs`` OMPL ran
     return out
+
+
+def _has_ompl() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("ompl") is not None
 
 
 def summarise(res: dict, key: jax.Array, cfg: EvalConfig = EvalConfig()) -> dict:

@@ -40,6 +40,15 @@ class RunConfig:
     eval_problems: int = 64  # held-out problems of the training families, fixed for the run
     disk_radius: float = 2.0  # start / goal disks of the state image, model cells
 
+    def __post_init__(self):
+        for f in ("steps", "batch_size", "save_every", "keep", "eval_every", "figure_every",
+                  "eval_problems"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"RunConfig.{f}={v!r}: must be a positive int")
+        if not self.disk_radius > 0:
+            raise ValueError(f"RunConfig.disk_radius={self.disk_radius!r}: must be > 0")
+
 
 # What ``rgm-jax train --preset`` starts from; every field can be overridden.
 RUN_PRESETS = {

@@ -32,7 +32,7 @@ class PlannerConfig:
     goal_bias: float = 0.05  # probability of sampling the goal itself (OMPL's default)
     heuristic_prob: float = 0.6  # probability of sampling from the heuristic (1 - the paper's P_h)
     neighbors: Literal["radius", "knn"] = "radius"
-    k_near: int = 32  # static cap on the near set: the k_near nearest within the radius
+    k_near: int = 32  # static cap on the near set: the first k_near (oldest) nodes in the radius
     rewire_factor: float = 1.1  # OMPL's rewireFactor
     informed_tries: int = 8  # rejection tries for ellipse samples that fall off the map
     record_every: int = 100
