@@ -1,0 +1,61 @@
+"""Property: whatever maps, starts and goals come in, plan_batch either refuses them with a
+ValueError that names the input, or returns, for every problem, a collision-free path from
+the start to the goal whose length is its cost (never below the exact optimum), or
+``success = False`` with no path and an infinite cost."""
+
+import jax
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from rgm_jax import geometry
+from rgm_jax.planner import PlannerConfig, plan_batch
+
+B, N = 3, 16  # fixed shapes: one compile per algorithm for every example
+CFGS = {a: PlannerConfig(algorithm=a, iterations=300, max_nodes=301, step=3.0)
+        for a in ("rrt_star", "hrrt_star")}
+coord = st.floats(-1.0, N + 1.0, allow_nan=False, width=32)
+point = st.tuples(coord, coord)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(density=st.floats(0.0, 0.6), seed=st.integers(0, 2**31 - 1),
+       starts=st.lists(point, min_size=B, max_size=B), goals=st.lists(point, min_size=B,
+                                                                      max_size=B),
+       alg=st.sampled_from(sorted(CFGS)),
+       heur=arrays(np.float32, (B, 8, 8), elements=st.floats(0, 1, width=32)))
+def test_every_result_is_a_valid_path_or_a_clean_failure(density, seed, starts, goals, alg,
+                                                         heur):
+    rng = np.random.default_rng(seed)
+    occ = rng.random((B, N, N)) < density
+    start, goal = np.array(starts, np.float64), np.array(goals, np.float64)
+    if seed % 2:  # half the examples: starts and goals moved into free cells, so they plan
+        for b in range(B):
+            free = np.argwhere(~occ[b])
+            if len(free) >= 2:
+                (r0, c0), (r1, c1) = free[rng.choice(len(free), 2, replace=False)]
+                start[b], goal[b] = (c0 + 0.5, r0 + 0.5), (c1 + 0.5, r1 + 0.5)
+    try:
+        res = jax.device_get(plan_batch(occ, start, goal, heur if alg != "rrt_star" else None,
+                                        jax.random.split(jax.random.key(seed % 1000), B),
+                                        CFGS[alg]))
+    except ValueError as e:  # refused: it must say which input and why
+        assert any(w in str(e) for w in ("start", "goal", "heuristic", "occ")), str(e)
+        event("refused")
+        return
+    event(f"planned, {int(res.success.sum())} of {B} solved")
+    for b in range(B):
+        if not res.success[b]:
+            assert res.path_len[b] == 0 and np.isinf(res.cost[b])
+            continue
+        L = int(res.path_len[b])
+        p = res.path[b, :L].astype(np.float64)
+        np.testing.assert_allclose(p[0], start[b], atol=1e-4)
+        np.testing.assert_allclose(p[-1], goal[b], atol=1e-4)
+        assert geometry.segments_free_np(occ[b], p[:-1], p[1:]).all(), "path through a wall"
+        assert np.linalg.norm(np.diff(p, axis=0), axis=1).sum() == pytest.approx(
+            float(res.cost[b]), rel=1e-4)
+        opt = geometry.optimal_cost(occ[b], start[b], goal[b])[0]
+        assert float(res.cost[b]) >= opt - 1e-3, "shorter than the exact optimum"
