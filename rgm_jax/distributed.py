@@ -71,9 +71,25 @@ def put(state, batch, mesh):
 
     rep, dat = shardings(mesh)
     n = mesh.devices.size
+    place = jax.device_put if jax.process_count() == 1 else _put_global
     if batch is not None:
         B = len(next(iter(batch.values())))
         if B % n:
             raise ValueError(f"batch size {B} does not divide over {n} devices")
-        batch = jax.device_put(batch, dat)
-    return (None if state is None else jax.device_put(state, rep)), batch
+        batch = place(batch, dat)
+    return (None if state is None else place(state, rep)), batch
+
+
+def _put_global(tree, sharding):
+    """``device_put`` for a mesh that spans other processes' devices: every process holds the
+    same global values and keeps the pieces of its own devices (``jax.distributed``)."""
+    import jax
+    import numpy as np
+
+    def one(x):
+        is_key = jax.dtypes.issubdtype(getattr(x, "dtype", None), jax.dtypes.prng_key)
+        v = np.asarray(jax.random.key_data(x) if is_key else x)
+        a = jax.make_array_from_callback(v.shape, sharding, lambda idx: v[idx])
+        return jax.random.wrap_key_data(a, impl=jax.random.key_impl(x)) if is_key else a
+
+    return jax.tree.map(one, tree)

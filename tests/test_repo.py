@@ -83,3 +83,12 @@ def test_config_field_defaults_are_documented():
             assert any(r.startswith(f"| `{f.name}` {want}") for r in rows[f.name]), (
                 f"docs/config.md: {cls.__name__}.{f.name} should read '| `{f.name}` {want} ...' "
                 "(the default in the code)")
+
+
+def test_relative_links_in_the_docs_exist():
+    """Every relative link or image in README.md and docs/*.md points at a file that exists."""
+    for md in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)\)", md.read_text()):
+            if "://" in target:
+                continue
+            assert (md.parent / target).exists(), f"{md.name}: {target} does not exist"

@@ -71,3 +71,41 @@ TRAIN_SCRIPT = textwrap.dedent("""
 
 def test_data_parallel_train_step_matches_one_device():
     _on_four_devices(TRAIN_SCRIPT)
+
+
+def test_two_processes_with_jax_distributed_match_one_device(tmp_path):
+    """experiments/multihost_step.py as two processes (CPU, gloo) against one device here."""
+    import socket
+    from pathlib import Path
+
+    import jax
+    import numpy as np
+
+    from rgm_jax import train
+
+    root = Path(__file__).resolve().parents[1]
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="")
+    cmd = [sys.executable, str(root / "experiments" / "multihost_step.py"), "--coordinator",
+           f"localhost:{port}", "--processes", "2", "--out", str(tmp_path / "p.npz")]
+    procs = [subprocess.Popen([*cmd, "--id", str(i)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True) for i in range(2)]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs[0][-2000:] + outs[1][-2000:]
+    assert all("2 devices (1 local)" in o for o in outs)
+
+    sys.path.insert(0, str(root / "experiments"))
+    from multihost_step import global_batch
+
+    cfg = train.PRESETS["tiny"]
+    state = train.init_state(jax.random.key(0), cfg, train.Hyper(pixel_weight=1.0, eps=1e-4))
+    batch = global_batch(8, cfg.size)
+    for _ in range(2):
+        state, m = train.guarded_step_jit(state, batch)
+    got = np.load(tmp_path / "p.npz")
+    want = jax.tree.leaves(state.g_params)
+    for i, w in enumerate(want):
+        np.testing.assert_allclose(got[f"arr_{i}"], np.asarray(w), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(got["g_loss"], m["g_loss"], rtol=1e-4)
