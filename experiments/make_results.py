@@ -35,6 +35,8 @@ SECTIONS = [
     ("Which losses train `small`", "python experiments/loss_choice.py --data data/small",
      "loss_choice.md", [], "The paper's losses against the options, same seed and batches."),
     ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [], ""),
+    ("Data-parallel scaling (CPU simulation) and the paper preset per device",
+     "python experiments/bench_devices.py", "devices.md", [], ""),
     ("Planner speed", "python experiments/bench_planner.py", "bench.md", [], ""),
     ("Dataset pipeline speed", "python experiments/bench_data.py", "data_bench.md",
      ["map_families.png", "ground_truth.png"], ""),

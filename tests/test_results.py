@@ -62,3 +62,21 @@ def test_model_bench_in_results_md():
             continue
         assert f"| {name} | {r['params']['g']:,} / " in MD
         assert f"| {r['flops_per_step'] * 1e-9:.3f} |" in MD
+
+
+def test_readme_results_table_is_eval_json():
+    if not (RES / "eval.json").exists():
+        return
+    ev = json.loads((RES / "eval.json").read_text())
+    readme = (ROOT / "README.md").read_text().splitlines()
+    labels = {"seen": "seen families", "unseen": "unseen families", "mpd": "MPD"}
+    for g, label in labels.items():
+        r = ev["groups"][g]
+        row = next(ln for ln in readme if ln.startswith(f"| {label}"))
+        orc = r["methods"]["hrrt_star_oracle"]
+        want = [str(r["problems"]), eval_suite.fmt_speedup(r["first_solution_speedup"]),
+                eval_suite.fmt_speedup(r["near_optimal_speedup"]),
+                f"{orc['first_solution_speedup']['median']:.2f}",
+                f"{orc['near_optimal_speedup']['median']:.2f}",
+                f"{r['heuristic']['safe_and_connected']:.2f}", f"{r['heuristic']['iou']:.2f}"]
+        assert [c.strip() for c in row.strip("|").split("|")][1:] == want, g
