@@ -65,7 +65,7 @@ def main() -> None:
                               ompl_problems=0)
     res = evaluate.evaluate_problems(state, occ, start, goal, jax.random.key(a.seed),
                                      oracle_BxSxS=oracle, cfg=cfg, methods=METHODS,
-                                     disk_radius=(meta.get("run") or {}).get("disk_radius", 2.0))
+                                     disk_radius=checkpoint.disk_radius(meta))
     rows = {}
     for b, fam in enumerate(FAMILIES):
         rows[fam] = dict(

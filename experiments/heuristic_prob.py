@@ -41,7 +41,7 @@ def main() -> None:
     key = jax.random.key(0)
     # The model's heuristic once (the sweep changes only the planner), and the optimum.
     res = evaluate.evaluate_problems(state, occ, start, goal, key, cfg=cfg, methods=("rrt_star",),
-                                     disk_radius=(meta.get("run") or {}).get("disk_radius", 2.0))
+                                     disk_radius=checkpoint.disk_radius(meta))
     base, h, opt = res["runs"]["rrt_star"], res["heuristic"], res["opt_cost"]
     k_plan = jax.random.split(key)[1]  # the key evaluate_problems planned RRT* with
     rows = {}

@@ -181,6 +181,12 @@ def verify_hashes(directory: str | os.PathLike, step: int) -> str | None:
     return None
 
 
+def disk_radius(meta: dict) -> float:
+    """The start/goal disk radius (model cells) of the state images the model was trained on,
+    from the run config saved with it (2.0, the small preset's, for a checkpoint without)."""
+    return float((meta.get("run") or {}).get("disk_radius", 2.0))
+
+
 def load(path: str | os.PathLike, step: int | None = None) -> tuple[TrainState, dict]:
     """A trained state from a run directory (``RUN`` or ``RUN/checkpoints``) or a checkpoint
     directory such as ``checkpoints/small``: ``(state, meta)``; ``state.config`` and

@@ -42,7 +42,7 @@ def _model_heuristic(run: str, occ: np.ndarray, start, goal, seed: int) -> np.nd
     from rgm_jax import checkpoint, infer
 
     state, meta = checkpoint.load(run)
-    radius = (meta.get("run") or {}).get("disk_radius", 2.0)
+    radius = checkpoint.disk_radius(meta)
     return infer.heuristic_for(state, occ, start, goal, jax.random.key(seed),
                                disk_radius=radius)
 
@@ -266,7 +266,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
                                     state.config.size)
     if not sets:
         raise ValueError("nothing to evaluate: pass --data and/or --mpd")
-    radius = (meta.get("run") or {}).get("disk_radius", 2.0)
+    radius = checkpoint.disk_radius(meta)
     summ, raw = eval_suite.run(state, sets, cfg, disk_radius=radius,
                                progress=not a.no_progress)
     summ["checkpoint"] = dict(path=str(a.checkpoint), step=meta["step"],

@@ -111,7 +111,7 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
         state, meta = ckpt.load(path)
         source = f"{path} (step {meta['step']})"
     times["model_s"] = time.perf_counter() - t0
-    radius = (meta.get("run") or {}).get("disk_radius", 2.0)
+    radius = ckpt.disk_radius(meta)
 
     sets = {f: s for f, s in eval_suite.dataset_sets(data_dir, cfg.per_family).items()
             if s["group"] == "unseen"}
