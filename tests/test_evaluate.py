@@ -102,3 +102,10 @@ def test_spread_over_maps_and_gain_ratio():
     assert evaluate.gain_ratio(None, 2.0) is None and evaluate.gain_ratio(3.0, None) is None
     assert evaluate.gain_ratio(np.inf, 2.0) == np.inf
 
+
+
+def test_eval_config_is_checked():
+    with pytest.raises(ValueError, match="EvalConfig.iterations=250"):
+        evaluate.EvalConfig(iterations=250)
+    with pytest.raises(ValueError, match="must hold 1.05"):
+        evaluate.EvalConfig(target_ratios=(1.01, 1.1))

@@ -239,3 +239,10 @@ def test_a_checkpoint_that_does_not_match_its_config(full_run, tmp_path):
     meta.write_text(json.dumps(m))
     with pytest.raises(checkpoint.CheckpointError, match="do not match its model config"):
         checkpoint.load(run)
+
+
+def test_run_config_is_checked():
+    with pytest.raises(ValueError, match="RunConfig.save_every=0"):
+        train_loop.RunConfig(save_every=0)
+    with pytest.raises(ValueError, match="RunConfig.disk_radius"):
+        train_loop.RunConfig(disk_radius=0.0)
