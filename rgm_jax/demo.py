@@ -152,8 +152,7 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
                    opt_cost=res["opt_cost"][sel],
                    runs={m: {k: v[:, sel] for k, v in r.items()} for m, r in runs.items()})
         per_family[f] = evaluate.summarise(sub, jax.random.fold_in(key, 2), ecfg)
-    figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, state, cfg, radius,
-                       viz)
+    figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz)
     times["figures_s"] = time.perf_counter() - t0
     summary = eval_suite.json_safe(dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"),
@@ -162,11 +161,13 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
         config=dataclasses.asdict(cfg) | dict(heuristic_prob=ecfg.heuristic_prob),
         all=summ, per_family=per_family, times=times, figures=figures))
     write_json_atomic(out / "summary.json", summary)
-    (out / "report.md").write_text(report(summary))
+    tmp = out / ".report.md.tmp"
+    tmp.write_text(report(summary))
+    tmp.replace(out / "report.md")  # a killed demo leaves the old report or the new one
     return summary
 
 
-def _figures(out, occ, start, goal, res, oracle, fam_of, fams, state, cfg, radius, viz):
+def _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz) -> list[str]:
     from rgm_jax.planner import plan_batch
 
     idx = np.concatenate([np.flatnonzero(fam_of == f)[:cfg.featured] for f in fams])
