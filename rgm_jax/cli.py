@@ -227,7 +227,8 @@ def cmd_train(a: argparse.Namespace) -> int:
         save_every=a.save_every)
     try:
         res = train_loop.fit(run, model, hyper, a.data, a.out, resume=a.resume,
-                             progress=not a.no_progress, devices=a.devices)
+                             progress=not a.no_progress,
+                             devices=a.devices or _default_devices(run.batch_size))
     except train_loop.NonFiniteLoss as e:
         print(f"rgm-jax train: stopped: {e}", file=sys.stderr)
         return 3
@@ -239,6 +240,13 @@ def cmd_train(a: argparse.Namespace) -> int:
     print(f"trained {model.name} to step {res['step']} ({res['samples_per_s']:.1f} samples/s)"
           f"{iou}; wrote {a.out}/metrics.jsonl, config.json, checkpoints/, figures/")
     return 0
+
+
+def _default_devices(batch_size: int) -> int:
+    """All devices, or the most of them that the batch divides over."""
+    import jax
+
+    return max(n for n in range(1, jax.device_count() + 1) if batch_size % n == 0)
 
 
 def cmd_export(a: argparse.Namespace) -> int:
@@ -348,8 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a run, model or hyperparameter field, e.g. lr_g=1e-4, "
                     "saturating=false, pixel_weight=1 (repeatable)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
-    tr.add_argument("--devices", type=int, default=1,
-                    help="data-parallel over this many devices (default 1; see docs/model.md)")
+    tr.add_argument("--devices", type=int,
+                    help="data-parallel over this many devices (default: all that the batch "
+                    "divides over; on a CPU one per core; see docs/model.md)")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(fn=cmd_train)
 
