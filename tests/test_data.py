@@ -164,3 +164,31 @@ def test_state_images_are_disks():
     assert img.shape == (1, 16, 16, 2)
     assert img[0, 2, 4, 0] == 1 and img[0, 2, 6, 0] == 0 and img[0, 2, 4, 1] == 0
     assert img[0, ..., 1].sum() == 4  # the 4 centres within 1 cell of a grid vertex
+
+
+def test_a_build_killed_with_sigkill_then_rerun_equals_an_uninterrupted_one(built, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out, man = built
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "rgm_jax.cli", "data", "build", "--preset", "tiny", "--out",
+           str(run)]
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    # kill once the first shard is in the manifest, in the middle of the next one
+    while p.poll() is None and not (run / "manifest.json").exists():
+        assert time.monotonic() - t0 < 300, "the build never wrote its manifest"
+        time.sleep(0.01)
+    p.send_signal(signal.SIGKILL)
+    assert p.wait() == -signal.SIGKILL, "the build finished before the kill"
+    half = json.loads((run / "manifest.json").read_text())
+    assert not half["complete"] and len(half["shards"]) < len(man["shards"])
+    assert subprocess.run(cmd, env=env, capture_output=True, timeout=600).returncode == 0
+    again = json.loads((run / "manifest.json").read_text())
+    assert again["complete"] and again["shards"] == man["shards"]  # same files, same hashes
+    assert _files(run) == _files(out)
