@@ -4,7 +4,9 @@ On the first ``--per-family`` test problems of every family of the dataset, HRRT
 ``small`` checkpoint's heuristic at each ``heuristic_prob`` (the probability of a heuristic
 sample; the paper's P_h = 1 - heuristic_prob), against RRT* on the same seeds: the median
 speedups (iterations to the first solution, to within 5 % of the optimum) over all problems
-and the share of runs within 5 % at the budget. Writes results/heuristic_prob.{json,md}.
+and the share of runs within 5 % at the budget. One more row per ``--masked`` probability:
+the same heuristic with its obstacle cells zeroed (free at inference: the planner has the map),
+so no heuristic sample is wasted inside an obstacle. Writes results/heuristic_prob.{json,md}.
 
     python experiments/heuristic_prob.py --data data/small
 """
@@ -18,7 +20,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import checkpoint, eval_suite, evaluate
+from rgm_jax import checkpoint, eval_suite, evaluate, ground_truth
 from rgm_jax.io_utils import write_json_atomic
 
 
@@ -30,6 +32,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--iterations", type=int, default=4000)
     ap.add_argument("--probs", default="0.2,0.4,0.6,0.8,0.95")
+    ap.add_argument("--masked", default="0.6,0.95", help="heuristic_prob values also run with "
+                    "the heuristic masked to free cells ('' for none)")
     ap.add_argument("--out", default="experiments/results")
     a = ap.parse_args()
 
@@ -44,16 +48,19 @@ def main() -> None:
                                      disk_radius=checkpoint.disk_radius(meta))
     base, h, opt = res["runs"]["rrt_star"], res["heuristic"], res["opt_cost"]
     k_plan = jax.random.split(key)[1]  # the key evaluate_problems planned RRT* with
+    free = ~(ground_truth.to_model_res(occ, h.shape[-1]) > 0.5)
+    runs = [(f"{float(x):g}", float(x), h) for x in a.probs.split(",")]
+    runs += [(f"{float(x):g} masked", float(x), h * free) for x in a.masked.split(",") if x]
     rows = {}
-    for p in (float(x) for x in a.probs.split(",")):
-        r = evaluate.planning_runs(occ, start, goal, h, opt, "hrrt_star",
+    for name, p, hh in runs:
+        r = evaluate.planning_runs(occ, start, goal, hh, opt, "hrrt_star",
                                    dataclasses.replace(cfg, heuristic_prob=p), k_plan)
-        rows[f"{p:g}"] = dict(
+        rows[name] = dict(
             first_solution_speedup=evaluate.speedup(base["first_iter"], r["first_iter"], key),
             near_optimal_speedup=evaluate.speedup(base["hit_1.05"], r["hit_1.05"], key),
             within_5pct=float(np.isfinite(r["hit_1.05"]).mean()),
         )
-        print(p, rows[f"{p:g}"])
+        print(name, rows[name])
     summ = eval_suite.json_safe(dict(problems=int(len(occ)), seeds=a.seeds,
                                      iterations=a.iterations, checkpoint_step=meta["step"],
                                      rrt_star_within_5pct=float(np.isfinite(base["hit_1.05"])
