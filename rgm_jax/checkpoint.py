@@ -13,7 +13,6 @@ is reported by path (with the other steps offered) before orbax reads a byte of 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -25,7 +24,7 @@ import orbax.checkpoint as ocp
 from flax import serialization
 
 from rgm_jax import train
-from rgm_jax.io_utils import write_json_atomic
+from rgm_jax.io_utils import sha256, write_json_atomic
 from rgm_jax.train import Hyper, ModelConfig, TrainState
 
 _OPT = ("g_opt", "d1_opt", "d2_opt")
@@ -150,20 +149,12 @@ class Checkpoints:
         self.close()
 
 
-def _sha256(f: Path) -> str:
-    h = hashlib.sha256()
-    with open(f, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def write_hashes(directory: str | os.PathLike, step: int) -> Path:
     """Record the sha256 of every file of ``directory/step`` in ``directory/sha256/step.json``."""
     d = Path(directory)
     files = sorted(f for f in (d / str(step)).rglob("*") if f.is_file())
     out = d / "sha256" / f"{step}.json"
-    write_json_atomic(out, {str(f.relative_to(d / str(step))): _sha256(f) for f in files})
+    write_json_atomic(out, {str(f.relative_to(d / str(step))): sha256(f) for f in files})
     return out
 
 
@@ -176,7 +167,7 @@ def verify_hashes(directory: str | os.PathLike, step: int) -> str | None:
         return None
     for name, digest in json.loads(rec.read_text()).items():
         f = d / str(step) / name
-        if not f.is_file() or _sha256(f) != digest:
+        if not f.is_file() or sha256(f) != digest:
             return str(f)
     return None
 

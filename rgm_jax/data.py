@@ -14,7 +14,6 @@ the planning resolution, ``quality`` float32 [P] (rrt50: the runs' success rate)
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import tempfile
@@ -26,7 +25,7 @@ import numpy as np
 
 from rgm_jax import ground_truth, maps, problems
 from rgm_jax.ground_truth import GroundTruthConfig
-from rgm_jax.io_utils import write_json_atomic
+from rgm_jax.io_utils import sha256, write_json_atomic
 from rgm_jax.problems import ProblemConfig
 
 FORMAT_VERSION = 1
@@ -165,14 +164,6 @@ def _write_npz_atomic(path: Path, arrays: dict) -> str:
         Path(tmp).unlink(missing_ok=True)
         raise
     return digest
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> dict:

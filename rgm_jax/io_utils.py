@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -28,3 +29,12 @@ def json_float(v: float) -> float | None:
     """JSON has no inf/nan: map them to null."""
     v = float(v)
     return v if v == v and abs(v) != float("inf") else None
+
+
+def sha256(path) -> str:
+    """The sha256 hex digest of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
