@@ -37,6 +37,10 @@ SECTIONS = [
     ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [], ""),
     ("Data-parallel scaling (CPU simulation) and the paper preset per device",
      "python experiments/bench_devices.py", "devices.md", [], ""),
+    ("float32 against float64: why the equivalence tests run in float64",
+     "python experiments/f32_equivalence.py", "f32_equivalence.md", [],
+     "The 4-device and the 1-device train step, each in float32 and float64, against the "
+     "float64 1-device step; docs/model.md explains the columns."),
     ("Planner speed", "python experiments/bench_planner.py", "bench.md", [], ""),
     ("Dataset pipeline speed", "python experiments/bench_data.py", "data_bench.md",
      ["map_families.png", "ground_truth.png"], ""),

@@ -10,7 +10,10 @@ On GPU hosts use each host's address for --coordinator (the first host's) and dr
 else: ``jax.distributed.initialize`` finds the local GPUs, the mesh spans every process's
 devices, and XLA's collectives go over NCCL. Every process builds the same global batch (same
 seed) and ``jax.device_put`` keeps only its own devices' rows, so no process needs the
-others' data. Process 0 writes the final parameters to ``--out`` (``.npz``) for comparison.
+others' data. Process 0 writes the final parameters to ``--out`` (``.npz``) for comparison;
+``--float64`` runs the step in float64 (``jax_enable_x64``), as the test that compares it with
+one device does: in float32 summation order alone can move a parameter by a good part of the
+learning rate (docs/model.md, "Equivalence tests").
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ def global_batch(B: int, s: int, seed: int = 0) -> dict:
                 heuristic=(rng.random((B, s, s, 1)) > 0.7).astype(np.float32))
 
 
+HYPER = dict(pixel_weight=1.0)  # the run's Hyper fields, shared with the test
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--coordinator", required=True, help="HOST:PORT of process 0")
@@ -37,7 +43,10 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=8, help="global batch")
     ap.add_argument("--steps", type=int, default=2)
     ap.add_argument("--out", default="multihost_params.npz")
+    ap.add_argument("--float64", action="store_true", help="state and batch in float64")
     a = ap.parse_args(argv)
+    if a.float64:
+        jax.config.update("jax_enable_x64", True)
     # CPU devices need gloo for cross-process collectives (GPUs use NCCL; this is ignored
     # there); set before initialize, which must come before anything touches a backend
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
@@ -47,9 +56,10 @@ def main(argv=None) -> None:
 
     cfg = train.PRESETS[a.preset]
     mesh = distributed.data_mesh()  # every process's devices
-    hyper = train.Hyper(pixel_weight=1.0, eps=1e-4)
-    state, batch = distributed.put(train.init_state(jax.random.key(0), cfg, hyper),
-                                   global_batch(a.batch, cfg.size), mesh)
+    dtype = np.float64 if a.float64 else np.float32
+    state = train.astype(train.init_state(jax.random.key(0), cfg, train.Hyper(**HYPER)), dtype)
+    state, batch = distributed.put(state, train.astype(global_batch(a.batch, cfg.size), dtype),
+                                   mesh)
     step = distributed.sharded_step(mesh)
     for _ in range(a.steps):
         state, m = step(state, batch)

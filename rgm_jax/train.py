@@ -360,6 +360,26 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
     return new, metrics
 
 
+def astype(tree, dtype):
+    """``tree`` (a ``TrainState``, a batch, a ``Hyper``) with every floating-point leaf cast to
+    ``dtype``; PRNG keys, step counts and the config are left as they are.
+
+    For numerical checks: ``train_step`` on a float64 state and batch computes the same maths
+    in float64, where summation order shows near 1e-15 instead of float32's 1e-7 amplified by
+    the gradient's cancellations and Adam's normalised step (docs/model.md, "Equivalence
+    tests"). float64 needs ``jax_enable_x64`` (``with jax.enable_x64(True): ...``)."""
+    dtype = jnp.dtype(dtype)
+    if dtype.itemsize == 8 and not jax.config.jax_enable_x64:
+        raise ValueError(f"astype(..., {dtype.name}): 64-bit types need jax_enable_x64 "
+                         "(wrap the call in `with jax.enable_x64(True):`); without it JAX "
+                         "would silently give float32")
+
+    def one(x):
+        return x.astype(dtype) if jnp.issubdtype(jnp.result_type(x), jnp.floating) else x
+
+    return jax.tree.map(one, tree)
+
+
 # The losses and gradient norms a guarded step checks, in the order ``metrics["finite"]`` has.
 GUARDED = ("g_loss", "d1_loss", "d2_loss", "g_grad_norm", "d1_grad_norm", "d2_grad_norm")
 

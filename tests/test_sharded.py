@@ -40,8 +40,15 @@ def test_sharded_planning_matches_one_device():
     _on_four_devices(SCRIPT)
 
 
+# The equivalence checks run in float64. In float32 the data-parallel and the one-device step
+# differ by up to ~1e-2 in G's gradient on some CPUs, and which of the two is the less accurate
+# depends on which reductions XLA:CPU hands to YNNPACK (experiments/f32_equivalence.py,
+# docs/model.md "Equivalence tests"); in float64 the same reduction orders agree to ~1e-14, so
+# a tolerance of 1e-9 passes any summation order and fails any different computation.
 TRAIN_SCRIPT = textwrap.dedent("""
-    import numpy as np, jax, jax.numpy as jnp
+    import numpy as np, jax
+    jax.config.update("jax_enable_x64", True)
+    import flax.linen as nn
     from rgm_jax import distributed, train
     assert len(jax.devices()) == 4, jax.devices()
     cfg, B = train.PRESETS["tiny"], 8
@@ -49,22 +56,81 @@ TRAIN_SCRIPT = textwrap.dedent("""
     batch = dict(map=(rng.random((B, 32, 32, 1)) > 0.8).astype(np.float32),
                  state=(rng.random((B, 32, 32, 2)) > 0.98).astype(np.float32),
                  heuristic=(rng.random((B, 32, 32, 1)) > 0.7).astype(np.float32))
-    hp = train.Hyper(pixel_weight=1.0, eps=1e-4)  # eps: see test_sweep_member_matches_single_run
-    one = train.init_state(jax.random.key(0), cfg, hp)
+    hp = train.Hyper(pixel_weight=1.0)  # Adam's default eps: float64 needs no larger one
+    fresh = lambda: train.init_state(jax.random.key(0), cfg, hp)  # steps donate their input
     mesh = distributed.data_mesh(4)
-    four, b4 = distributed.put(train.init_state(jax.random.key(0), cfg, hp), batch, mesh)
     step4 = distributed.sharded_step(mesh)
+    f64 = lambda t: train.astype(t, np.float64)
+
+    def run(step, state, batch, n=2):
+        out = []
+        for _ in range(n):
+            state, m = step(state, batch)
+            out.append(jax.device_get((state, m)))
+        return out
+
+    def assert_same(want, got, what):
+        for i, ((sw, mw), (sg, mg)) in enumerate(zip(want, got, strict=True)):
+            for k in train.GUARDED:  # losses and, before the optimiser, the gradient norms
+                np.testing.assert_allclose(mg[k], mw[k], rtol=1e-9,
+                                           err_msg=f"{what} {k} at step {i + 1}")
+            for name in ("g_params", "g_stats", "d1_params", "d1_stats", "d2_params", "d2_stats",
+                         "g_opt", "d1_opt", "d2_opt"):
+                pairs = zip(jax.tree.leaves(getattr(sw, name)), jax.tree.leaves(getattr(sg, name)),
+                            strict=True)
+                for a, b in pairs:
+                    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12,
+                                               err_msg=f"{what} {name} after step {i + 1}")
+
+    def must_differ(want, got, what):
+        try:
+            assert_same(want, got, what)
+        except AssertionError:
+            return
+        raise SystemExit(f"the check cannot tell {what} from the one-device step")
+
+    one = run(train.guarded_step_jit, f64(fresh()), f64(batch))
+    s4, b4 = distributed.put(f64(fresh()), f64(batch), mesh)
     assert len(b4["map"].sharding.device_set) == 4
-    for _ in range(2):
-        one, m1 = train.guarded_step_jit(one, batch)
-        four, m4 = step4(four, b4)
-    assert four.g_params["step"]["out"]["kernel"].sharding.is_fully_replicated
-    for name in ("g_params", "g_stats", "d1_params", "d2_params", "d1_stats"):
-        for a, b in zip(jax.tree.leaves(getattr(one, name)), jax.tree.leaves(getattr(four, name)),
-                        strict=True):
-            np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-4, atol=1e-5,
-                                       err_msg=name)
-    np.testing.assert_allclose(m4["g_loss"], m1["g_loss"], rtol=1e-4)
+    four = run(step4, s4, b4)
+    assert four[-1][0].g_params["step"]["out"]["kernel"].dtype == np.float64
+    assert_same(one, four, "four devices")
+
+    # The check tells a real difference from summation order: BatchNorm statistics left per
+    # device, computed here on one device (each quarter of the batch normalised by its own
+    # statistics: what such a data-parallel step computes).
+    class BatchNorm(nn.Module):  # flax's BatchNorm's names, statistics per quarter of the batch
+        use_running_average: bool
+        momentum: float
+        @nn.compact
+        def __call__(self, x):
+            C = x.shape[-1]
+            mean_v = self.variable("batch_stats", "mean", lambda: np.zeros(C, np.float32))
+            var_v = self.variable("batch_stats", "var", lambda: np.ones(C, np.float32))
+            scale = self.param("scale", nn.initializers.ones, (C,))
+            bias = self.param("bias", nn.initializers.zeros, (C,))
+            if self.use_running_average:
+                return (x - mean_v.value) * jax.lax.rsqrt(var_v.value + 1e-5) * scale + bias
+            xg = x.reshape((4, -1) + x.shape[1:])
+            mean = xg.mean(axis=(1, 2, 3), keepdims=True)
+            var = ((xg - mean) ** 2).mean(axis=(1, 2, 3), keepdims=True)
+            if not self.is_initializing():
+                m = self.momentum
+                mean_v.value = m * mean_v.value + (1 - m) * mean.mean((0, 1, 2, 3))
+                var_v.value = m * var_v.value + (1 - m) * var.mean((0, 1, 2, 3))
+            y = (xg - mean) * jax.lax.rsqrt(var + 1e-5)
+            return y.reshape(x.shape) * scale + bias
+
+    flax_bn, nn.BatchNorm = nn.BatchNorm, BatchNorm  # the generator's CBR looks it up when traced
+    per_device = jax.jit(lambda s, b: train.guarded_train_step(s, b))  # a fresh trace
+    must_differ(one, run(per_device, f64(fresh()), f64(batch)), "per-device BatchNorm statistics")
+    nn.BatchNorm = flax_bn
+
+    # float32, as users train: the sharded program's first losses (forward passes, well
+    # conditioned, unlike the gradients) against the float64 ones
+    _, m4 = step4(*distributed.put(fresh(), batch, mesh))
+    for k in ("g_loss", "d1_loss", "d2_loss"):
+        np.testing.assert_allclose(m4[k], one[0][1][k], rtol=1e-5, err_msg=k)
     print("OK")
 """)
 
@@ -89,7 +155,7 @@ def test_two_processes_with_jax_distributed_match_one_device(tmp_path):
         port = s.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="")
     cmd = [sys.executable, str(root / "experiments" / "multihost_step.py"), "--coordinator",
-           f"localhost:{port}", "--processes", "2", "--out", str(tmp_path / "p.npz")]
+           f"localhost:{port}", "--processes", "2", "--float64", "--out", str(tmp_path / "p.npz")]
     procs = [subprocess.Popen([*cmd, "--id", str(i)], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True) for i in range(2)]
     outs = [p.communicate(timeout=600)[0] for p in procs]
@@ -97,15 +163,19 @@ def test_two_processes_with_jax_distributed_match_one_device(tmp_path):
     assert all("2 devices (1 local)" in o for o in outs)
 
     sys.path.insert(0, str(root / "experiments"))
-    from multihost_step import global_batch
+    from multihost_step import HYPER, global_batch
 
     cfg = train.PRESETS["tiny"]
-    state = train.init_state(jax.random.key(0), cfg, train.Hyper(pixel_weight=1.0, eps=1e-4))
-    batch = global_batch(8, cfg.size)
-    for _ in range(2):
-        state, m = train.guarded_step_jit(state, batch)
+    with jax.enable_x64(True):  # float64, as TRAIN_SCRIPT and for the same reason
+        f64 = lambda t: train.astype(t, np.float64)  # noqa: E731
+        state = f64(train.init_state(jax.random.key(0), cfg, train.Hyper(**HYPER)))
+        batch = f64(global_batch(8, cfg.size))
+        for _ in range(2):
+            state, m = train.guarded_step_jit(state, batch)
+        want = [np.asarray(w) for w in jax.tree.leaves(state.g_params)]
+        g_loss = float(m["g_loss"])
     got = np.load(tmp_path / "p.npz")
-    want = jax.tree.leaves(state.g_params)
     for i, w in enumerate(want):
-        np.testing.assert_allclose(got[f"arr_{i}"], np.asarray(w), rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(got["g_loss"], m["g_loss"], rtol=1e-4)
+        assert got[f"arr_{i}"].dtype == np.float64
+        np.testing.assert_allclose(got[f"arr_{i}"], w, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got["g_loss"], g_loss, rtol=1e-9)

@@ -57,33 +57,39 @@ def test_pixel_loss_decreases(batch):
 
 
 def test_sweep_member_matches_single_run(batch):
-    # Adam's eps raised from 1e-8: a weight whose gradient is zero in exact arithmetic (a conv
-    # followed by BatchNorm on a constant input channel) gets float noise of ~1e-9, which Adam
-    # with eps=1e-8 turns into a +-lr step of either sign, so the vmapped and the single run
-    # (same maths, different float summation order) would differ by up to lr on such weights.
+    # In float64 (as the data-parallel test, tests/test_sharded.py): the vmapped and the single
+    # program sum in different orders, which float32 amplifies through the gradients'
+    # cancellations and Adam's normalised step into differences of a good part of the learning
+    # rate; float64 leaves ~1e-14, so 1e-9 passes any order and fails any other computation.
     hypers = [
-        train.Hyper(lr_g=1e-3, pixel_weight=1.0, eps=1e-4),
-        train.Hyper(lr_g=2e-4, lr_d1=5e-4, real_target=1.0, clip=0.05, eps=1e-4),
-        train.Hyper(lr_g=5e-4, lr_d2=1e-4, b1=0.9, pixel_weight=0.5, eps=1e-4),
+        train.Hyper(lr_g=1e-3, pixel_weight=1.0),
+        train.Hyper(lr_g=2e-4, lr_d1=5e-4, real_target=1.0, clip=0.05),
+        train.Hyper(lr_g=5e-4, lr_d2=1e-4, b1=0.9, pixel_weight=0.5),
     ]
     key = jax.random.key(7)
-    sweep = train.init_sweep(key, CFG, train.Hyper.stack(hypers))
-    for _ in range(2):
-        sweep, sm = train.sweep_step(sweep, batch)
-    assert sm["g_loss"].shape == (3,)
-    keys = jax.random.split(key, 3)
-    for k, hp in enumerate(hypers):
-        st = train.init_state(keys[k], CFG, hp)
+    with jax.enable_x64(True):
+        f64 = lambda t: train.astype(t, np.float64)  # noqa: E731
+        b64 = f64(batch)
+        sweep = f64(train.init_sweep(key, CFG, train.Hyper.stack(hypers)))
         for _ in range(2):
-            st, m = train.guarded_step_jit(st, batch)
-        member = jax.tree.map(lambda x, k=k: x[k], sweep)
-        for a, b in zip(
-            jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats)),
-            jax.tree.leaves((member.g_params, member.d1_params, member.d2_params, member.g_stats)),
-            strict=True,
-        ):
-            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
-        np.testing.assert_allclose(m["g_loss"], sm["g_loss"][k], rtol=1e-4, atol=1e-6)
+            sweep, sm = train.sweep_step(sweep, b64)
+        assert sm["g_loss"].shape == (3,) and sm["g_loss"].dtype == jnp.float64
+        keys = jax.random.split(key, 3)
+        for k, hp in enumerate(hypers):
+            st = f64(train.init_state(keys[k], CFG, hp))
+            for _ in range(2):
+                st, m = train.guarded_step_jit(st, b64)
+            member = jax.tree.map(lambda x, k=k: x[k], sweep)
+            for a, b in zip(
+                jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats, st.g_opt)),
+                jax.tree.leaves(
+                    (member.g_params, member.d1_params, member.d2_params, member.g_stats,
+                     member.g_opt)),
+                strict=True,
+            ):
+                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+            for name in train.GUARDED:
+                np.testing.assert_allclose(m[name], sm[name][k], rtol=1e-9, err_msg=name)
 
 
 def test_an_explicit_key_drives_the_noise(batch):
@@ -96,3 +102,15 @@ def test_an_explicit_key_drives_the_noise(batch):
     assert all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(b), strict=True))
     assert not all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(c), strict=True))
     assert np.array_equal(jax.random.key_data(a.key), jax.random.key_data(st.key))  # untouched
+
+
+def test_astype_casts_floats_only_and_names_a_missing_x64():
+    st = train.init_state(jax.random.key(0), CFG)
+    with pytest.raises(ValueError, match="jax_enable_x64"):
+        train.astype(st, np.float64)
+    with jax.enable_x64(True):
+        s64 = train.astype(st, np.float64)
+    kinds = {str(x.dtype) for x in jax.tree.leaves(s64)}
+    assert kinds == {"float64", "int32", "key<fry>"}, kinds
+    assert np.array_equal(jax.random.key_data(s64.key), jax.random.key_data(st.key))
+    assert s64.config == st.config

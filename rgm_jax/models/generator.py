@@ -184,9 +184,12 @@ class Generator(nn.Module):
 
 
 def sample_noise(key, shape, kind: str = "uniform"):
-    """z ~ p_z of ``shape`` (e.g. [B, s, s, 1]): uniform on [0, 1) or standard normal."""
+    """z ~ p_z of ``shape`` (e.g. [B, s, s, 1]): uniform on [0, 1) or standard normal.
+
+    Always drawn as float32 (the generator casts it to the map's dtype), so a float64 run under
+    ``jax_enable_x64`` sees the same noise as the float32 run it checks."""
     if kind == "uniform":
-        return jax.random.uniform(key, shape)
+        return jax.random.uniform(key, shape, jnp.float32)
     if kind == "normal":
-        return jax.random.normal(key, shape)
+        return jax.random.normal(key, shape, jnp.float32)
     raise ValueError(f"noise kind {kind!r}: expected 'uniform' or 'normal'")
