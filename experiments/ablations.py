@@ -87,8 +87,9 @@ def main() -> None:
                 heuristic={k: float(np.mean(v)) for k, v in met.items()},
                 safe_and_connected=float(np.mean(met["safe"] & met["connected"])),
                 first_solution_speedup=evaluate.speedup(base["first_iter"], hr["first_iter"],
-                                                        key),
-                near_optimal_speedup=evaluate.speedup(base["hit_1.05"], hr["hit_1.05"], key),
+                                                        key, ecfg.iterations),
+                near_optimal_speedup=evaluate.speedup(base["hit_1.05"], hr["hit_1.05"], key,
+                                                      ecfg.iterations),
                 samples_per_s=res["samples_per_s"])
             print(name, rows[name]["heuristic"]["iou"], rows[name]["near_optimal_speedup"])
     summ = eval_suite.json_safe(dict(steps=a.steps, problems=int(len(occ)), seeds=a.seeds,

@@ -56,8 +56,10 @@ def main() -> None:
         r = evaluate.planning_runs(occ, start, goal, hh, opt, "hrrt_star",
                                    dataclasses.replace(cfg, heuristic_prob=p), k_plan)
         rows[name] = dict(
-            first_solution_speedup=evaluate.speedup(base["first_iter"], r["first_iter"], key),
-            near_optimal_speedup=evaluate.speedup(base["hit_1.05"], r["hit_1.05"], key),
+            first_solution_speedup=evaluate.speedup(base["first_iter"], r["first_iter"], key,
+                                                    cfg.iterations, map_id_B=res["map_id"]),
+            near_optimal_speedup=evaluate.speedup(base["hit_1.05"], r["hit_1.05"], key,
+                                                  cfg.iterations, map_id_B=res["map_id"]),
             within_5pct=float(np.isfinite(r["hit_1.05"]).mean()),
         )
         print(name, rows[name])

@@ -284,7 +284,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
     (out / "eval.md").write_text(eval_suite.markdown(summ))
     from rgm_jax import viz
 
-    viz.save_speedup_boxes(out / "eval_speedups.png", eval_suite.per_problem_speedups(raw),
+    viz.save_speedup_boxes(out / "eval_speedups.png",
+                           eval_suite.per_problem_speedups(raw, cfg.iterations),
                            title=f"{meta['model']['name']} step {meta['step']}: HRRT* vs RRT*")
     for g, r in summ["groups"].items():
         fs, ns = r["first_solution_speedup"], r["near_optimal_speedup"]

@@ -149,7 +149,7 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     for f in fams:
         sel = fam_of == f
         sub = dict(metrics={k: v[sel] for k, v in res["metrics"].items()},
-                   opt_cost=res["opt_cost"][sel],
+                   opt_cost=res["opt_cost"][sel], map_id=res["map_id"][sel],
                    runs={m: {k: v[:, sel] for k, v in r.items()} for m, r in runs.items()})
         per_family[f] = evaluate.summarise(sub, jax.random.fold_in(key, 2), ecfg)
     figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz)
@@ -201,24 +201,25 @@ def report(s: dict) -> str:
     a, h = s["all"], s["all"]["heuristic"]
     c = s["config"]
     fs = lambda m, f: eval_suite.fmt_speedup(a["methods"][m].get(f))  # noqa: E731
-    it = lambda v: "never" if v in ("inf", None) else f"{v:.0f}"  # noqa: E731
     lines = [
         "# rgm-jax demo", "",
         f"{s['date']}, {s['machine']}. Model: {s['model']}.", "",
         f"{s['problems']} test problems of the families the model never trained on "
         f"({', '.join(s['families'])}), {c['seeds']} seeds each, {c['iterations']} iterations; "
-        f"HRRT* samples the heuristic with probability {c['heuristic_prob']}. Speedup = median "
-        "over problems of (median RRT* iterations / median HRRT* iterations), 95 % bootstrap "
-        "interval; `inf`: only HRRT* got there within the budget.", "",
-        "| method | median first-solution iteration | median iterations to within 5 % | "
-        "first-solution speedup | within-5 % speedup | success at the budget |",
+        f"HRRT* samples the heuristic with probability {c['heuristic_prob']}. Runs that miss the "
+        "budget count as reaching it there (censored): speedup = median over problems of "
+        "(RRT*'s restricted mean iterations / the method's), 95 % bootstrap interval over "
+        "maps and runs; success = share of runs within the budget.", "",
+        "| method | restricted mean iterations to a first path | to within 5 % | "
+        "first-solution speedup | within-5 % speedup | success first / 5 % |",
         "| --- | --- | --- | --- | --- | --- |"]
     for m, r in a["methods"].items():
         sp = ("-", "-") if m == "rrt_star" else (fs(m, "first_solution_speedup"),
                                                  fs(m, "near_optimal_speedup"))
-        lines.append(f"| {LABELS[m]} | {it(r['median_first_iter'])} | "
-                     f"{it(r['median_near_optimal_iter'])} | {sp[0]} | {sp[1]} | "
-                     f"{r['success'][str(c['iterations'])]:.2f} |")
+        ok = r["success_at_budget"]
+        lines.append(f"| {LABELS[m]} | {r['restricted_mean_first_iter']:.0f} | "
+                     f"{r['restricted_mean_near_optimal_iter']:.0f} | {sp[0]} | {sp[1]} | "
+                     f"{ok['first']:.2f} / {ok['near_optimal']:.2f} |")
     lines += [
         "", f"The model's heuristics: IoU with the ground truth {h['iou']:.2f}, "
         f"{h['mass_on_obstacles']:.1%} of their mass on obstacles, safe (no cell above 0.5 on "

@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import data, evaluate, geometry, mapio, problems
+from rgm_jax import data, evaluate, geometry, mapio, problems, stats
 
 
 def dataset_sets(data_dir, per_family: int) -> dict[str, dict]:
@@ -78,7 +78,9 @@ def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64) -> 
 def _concat(results: list[dict]) -> dict:
     """Problems of several families as one set (runs concatenated along the problem axis)."""
     cat = lambda xs, ax: np.concatenate(xs, axis=ax)  # noqa: E731
+    map_off = np.cumsum([0] + [int(r["map_id"].max()) + 1 for r in results[:-1]])
     out = dict(opt_cost=cat([r["opt_cost"] for r in results], 0),
+               map_id=cat([r["map_id"] + o for r, o in zip(results, map_off, strict=True)], 0),
                metrics={k: cat([r["metrics"][k] for r in results], 0)
                         for k in results[0]["metrics"]},
                runs={m: {k: cat([r["runs"][m][k] for r in results], 1)
@@ -117,11 +119,14 @@ def run(state, sets: dict[str, dict], cfg: evaluate.EvalConfig, *, disk_radius: 
             hr = summ["methods"].get("hrrt_star", {})
             groups[g] = dict(first_solution_speedup=hr.get("first_solution_speedup"),
                              near_optimal_speedup=hr.get("near_optimal_speedup"), **summ)
+            # (``summ`` carries informed_near_optimal_speedup and maps / problems / runs)
     return json_safe(dict(config=cfg.__dict__, groups=groups, families=families)), raw
 
 
-def per_problem_speedups(raw: dict, methods=("hrrt_star", "hrrt_star_oracle")) -> dict:
-    """set -> {"<method> first" | "<method> 5%": per-problem speedups [B]} for box plots."""
+def per_problem_speedups(raw: dict, budget: int,
+                         methods=("hrrt_star", "hrrt_star_oracle")) -> dict:
+    """set -> {"<method> first" | "<method> 5%": per-problem speedups [B]} (ratios of
+    restricted means, ``stats.ratios``) for box plots."""
     out = {}
     for name, r in raw.items():
         base = r["runs"]["rrt_star"]
@@ -129,7 +134,7 @@ def per_problem_speedups(raw: dict, methods=("hrrt_star", "hrrt_star_oracle")) -
         for m in methods:
             if m in r["runs"]:
                 for f, label in (("first_iter", "first"), ("hit_1.05", "5%")):
-                    out[name][f"{m} {label}"] = evaluate.median_ratio(base[f], r["runs"][m][f])
+                    out[name][f"{m} {label}"] = stats.ratios(base[f], r["runs"][m][f], budget)
     return out
 
 
@@ -162,50 +167,58 @@ def _f(v, fmt="{:.2f}") -> str:
 def markdown(summ: dict) -> str:
     """Tables of an eval summary: per group, then per family, then the OMPL check."""
     cfg = summ["config"]
-    lines = [f"Seeds {cfg['seeds']} per problem and method, {cfg['iterations']} iterations, "
-             f"heuristic_prob {cfg['heuristic_prob']}; speedup = median over problems of "
-             "(median RRT* iterations / median iterations of the method), 95 % bootstrap "
-             "interval. Oracle gap = the oracle's median speedup / the model's (1: the model "
-             "does as well as the ground truth; the goal is at most 1.5).", ""]
+    lines = [f"Seeds {cfg['seeds']} per problem and method, a budget of {cfg['iterations']} "
+             f"iterations, heuristic_prob {cfg['heuristic_prob']}. Runs that miss the budget "
+             "are censored there: speedup = median over problems of (RRT*'s restricted mean "
+             "iterations / the method's), 95 % two-level bootstrap interval (maps, then runs); "
+             "every method on the same problems. Success = share of runs within the budget. "
+             "Oracle gap = the oracle's median speedup / the model's (1: the model does as well "
+             "as the ground truth). The last column is the learned heuristic against the best "
+             "planner that learns nothing: HRRT* + informed sampling over Informed RRT*.", ""]
     for title, rows in (("Groups", summ["groups"]), ("Families", summ["families"])):
-        lines += [f"## {title}", "", "| set | problems | safe | connected | safe & conn. | "
-                  "IoU | area | efficient | HRRT* first | HRRT* 5 % | oracle first | oracle 5 % "
-                  "| oracle gap first / 5 % | informed 5 % |",
+        lines += [f"## {title}", "", "| set | maps | problems | runs | safe | connected | "
+                  "safe & conn. | IoU | HRRT* first | HRRT* 5 % | success 5 % RRT* / HRRT* | "
+                  "oracle first | oracle 5 % | oracle gap first / 5 % | Informed RRT* 5 % | "
+                  "HRRT*+inf. vs Informed 5 % |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | "
-                  "--- | --- |"]
+                  "--- | --- | --- | --- |"]
         for name, r in rows.items():
             h, m = r["heuristic"], r["methods"]
             sp = lambda k, f, m=m: fmt_speedup(m.get(k, {}).get(f))  # noqa: E731
+            ok = lambda k, m=m: _f(m.get(k, {}).get("success_at_budget", {}).get(  # noqa: E731
+                "near_optimal"))
             gap = r.get("oracle_gain_ratio", {})
             lines.append(
-                f"| {name} | {r['problems']} | {h['safe']:.2f} | {h['connected']:.2f} | "
-                f"{h['safe_and_connected']:.2f} | {_f(h.get('iou'))} | {h['area_ratio']:.2f} | "
-                f"{_f(h.get('efficient'))} | "
+                f"| {name} | {r.get('maps', 'n/a')} | {r['problems']} | {r.get('runs', 'n/a')} | "
+                f"{h['safe']:.2f} | {h['connected']:.2f} | "
+                f"{h['safe_and_connected']:.2f} | {_f(h.get('iou'))} | "
                 f"{sp('hrrt_star', 'first_solution_speedup')} | "
                 f"{sp('hrrt_star', 'near_optimal_speedup')} | "
+                f"{ok('rrt_star')} / {ok('hrrt_star')} | "
                 f"{sp('hrrt_star_oracle', 'first_solution_speedup')} | "
                 f"{sp('hrrt_star_oracle', 'near_optimal_speedup')} | "
                 f"{_f(gap.get('first_solution_speedup'))} / "
                 f"{_f(gap.get('near_optimal_speedup'))} | "
-                f"{sp('informed_rrt_star', 'near_optimal_speedup')} |")
+                f"{sp('informed_rrt_star', 'near_optimal_speedup')} | "
+                f"{fmt_speedup(r.get('informed_near_optimal_speedup'))} |")
         lines.append("")
     checks = {n: r["ompl_check"] for n, r in summ["groups"].items() if "ompl_check" in r}
     if checks:
         lines += ["## The RRT* baseline against OMPL's RRTstar", "",
                   "The same problems (the first few of each family), settings and budget; "
-                  "ratio = median over problems of OMPL's median iterations / ours (> 1: OMPL "
-                  "needs more, so our baseline is not a slow one). OMPL's iterations to 5 % are "
-                  f"known to {cfg['ompl_record_every']} iterations.", "",
+                  "ratio = median over problems of OMPL's restricted mean iterations / ours "
+                  "(> 1: OMPL needs more, so our baseline is not a slow one). OMPL's iterations "
+                  f"to 5 % are known to {cfg['ompl_record_every']} iterations.", "",
                   "| group | problems | runs | first iter OMPL / ours | 5 % iter OMPL / ours | "
                   "ratio first | ratio 5 % | success OMPL / ours |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for n, c in checks.items():
             lines.append(
                 f"| {n} | {c['problems']} | {c['runs']} | "
-                f"{_f(c['ompl_median_first_iter'], '{:.0f}')} / "
-                f"{_f(c['ours_median_first_iter'], '{:.0f}')} | "
-                f"{_f(c['ompl_median_near_optimal_iter'], '{:.0f}')} / "
-                f"{_f(c['ours_median_near_optimal_iter'], '{:.0f}')} | "
+                f"{_f(c['ompl_restricted_mean_first_iter'], '{:.0f}')} / "
+                f"{_f(c['ours_restricted_mean_first_iter'], '{:.0f}')} | "
+                f"{_f(c['ompl_restricted_mean_near_optimal_iter'], '{:.0f}')} / "
+                f"{_f(c['ours_restricted_mean_near_optimal_iter'], '{:.0f}')} | "
                 f"{fmt_speedup(c['first_solution_ratio'])} | "
                 f"{fmt_speedup(c['near_optimal_ratio'])} | "
                 f"{c['ompl_success']:.2f} / {c['ours_success']:.2f} |")

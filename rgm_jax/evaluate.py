@@ -10,12 +10,13 @@ Heuristic quality (``heuristic_metrics``), per problem, with H = {cells with h >
 
 Planning (``planning_runs``): S seeds of each of B problems in one ``plan_batch`` call per
 algorithm, with the exact optimum known, so every run reports its first-solution iteration and
-the first iteration within 1, 5 and 10 % of the optimum (never reached: ``inf``).
-``speedup`` is the paper's comparison made a number: per problem, the median over seeds of the
-baseline's iterations over the median of HRRT*'s; over problems, the median of those ratios
-with a bootstrap confidence interval. An *efficient* heuristic (the paper's term, made
-concrete) is safe, connected, and its HRRT* median iterations to within 5 % of the optimum is
-below RRT*'s.
+the first iteration within 1, 5 and 10 % of the optimum (never reached: ``inf``, which the
+statistics treat as censored at the budget, ``stats``). ``speedup`` is the paper's comparison
+made a number: per problem, the baseline's restricted mean iterations over the new method's;
+over problems, the median of those ratios with a two-level bootstrap interval (maps, then
+runs), beside both methods' success at the budget. An *efficient* heuristic (the paper's term,
+made concrete) is safe, connected, and its HRRT* restricted mean iterations to within 5 % of
+the optimum is below RRT*'s.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from rgm_jax import data, geometry, ground_truth, train
+from rgm_jax import data, geometry, ground_truth, stats, train
 from rgm_jax.planner import PlannerConfig, plan_batch
 
 
@@ -167,26 +168,20 @@ def ompl_runs(occ_BxHxW, start_Bx2, goal_Bx2, opt_B, cfg: EvalConfig, seed: int
     return f
 
 
-def median_ratio(base_SxB, new_SxB) -> np.ndarray:
-    """Per problem: median over seeds of the baseline over the median of the new method
-    (inf / inf, neither reached, is nan and left out of aggregates)."""
-    a, b = np.median(base_SxB, axis=0), np.median(new_SxB, axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return a / b
-
-
-def speedup(base_SxB, new_SxB, key: jax.Array, n_boot: int = 2000) -> dict:
-    """Median over problems of the per-problem median-iteration ratio base / new, with a 95 %
-    bootstrap interval over problems (percentile method), and how many problems counted."""
-    r = median_ratio(base_SxB, new_SxB)
-    r = r[~np.isnan(r)]
-    if len(r) == 0:
-        return dict(median=None, ci95=[None, None], problems=0)
+def speedup(base_SxB, new_SxB, key: jax.Array, budget: int, *, map_id_B=None,
+            n_boot: int = 2000) -> dict:
+    """``stats.speedup`` (restricted means, censored at ``budget``; two-level bootstrap over
+    maps and runs) with its resampling seeded by a JAX key."""
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
-    boot = np.median(r[rng.integers(0, len(r), (n_boot, len(r)))], axis=1)
-    # "nearest": no interpolation, so inf medians (only the new method got there) stay inf
-    lo, hi = np.percentile(boot, [2.5, 97.5], method="nearest")
-    return dict(median=float(np.median(r)), ci95=[float(lo), float(hi)], problems=int(len(r)))
+    return stats.speedup(base_SxB, new_SxB, budget, rng, map_id_B=map_id_B, n_boot=n_boot)
+
+
+def map_ids(occ_BxHxW) -> np.ndarray:
+    """Per problem ``[B]``: an integer naming its map, equal for problems on the same layout
+    (the bootstrap resamples maps, whose problems are not independent)."""
+    occ = np.asarray(occ_BxHxW, bool)
+    keys = [np.packbits(o).tobytes() + bytes(str(o.shape), "ascii") for o in occ]
+    return np.unique(np.array(keys, dtype=object), return_inverse=True)[1].astype(np.int64)
 
 
 def gain_ratio(oracle, model) -> float | None:
@@ -200,11 +195,12 @@ def gain_ratio(oracle, model) -> float | None:
     return None if np.isnan(r) else float(r)
 
 
-def efficient(metrics: dict, rrt_runs: dict, h_runs: dict, ratio: float = 1.05) -> np.ndarray:
-    """Per problem: safe, connected, and HRRT*'s median iterations to within ``ratio`` of the
-    optimum below RRT*'s."""
+def efficient(metrics: dict, rrt_runs: dict, h_runs: dict, budget: int, ratio: float = 1.05
+              ) -> np.ndarray:
+    """Per problem: safe, connected, and HRRT*'s restricted mean iterations to within
+    ``ratio`` of the optimum below RRT*'s."""
     k = f"hit_{ratio:g}"
-    faster = np.median(h_runs[k], axis=0) < np.median(rrt_runs[k], axis=0)
+    faster = stats.restricted_mean(h_runs[k], budget) < stats.restricted_mean(rrt_runs[k], budget)
     return metrics["safe"] & metrics["connected"] & faster
 
 
@@ -225,7 +221,8 @@ def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, k
     (start, goal in its cells). The model sees the maps area-resampled to its input size. The
     oracle (the ground truth at the model's resolution, or anything else given) is scored and
     planned with like the model's heuristic. Returns ``{"metrics": {name: [B]}, "oracle_metrics",
-    "opt_cost": [B], "runs": {method: {field: [S, B]}}, "heuristic": [B, s, s]}``."""
+    "opt_cost": [B], "map_id": [B], "runs": {method: {field: [S, B]}}, "heuristic": [B, s,
+    s]}``."""
     occ = np.asarray(occ_BxHxW, bool)
     s = state.config.size
     scale = s / occ.shape[-1]
@@ -240,6 +237,7 @@ def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, k
                                                   cfg.threshold)
     opt = optimal_costs(occ, start_Bx2, goal_Bx2)
     out["opt_cost"] = opt
+    out["map_id"] = map_ids(occ)
     heur = {"model": h, "oracle": oracle_BxSxS}
     out["runs"] = {}
     for name in methods:
@@ -267,33 +265,69 @@ def _has_ompl() -> bool:
     return importlib.util.find_spec("ompl") is not None
 
 
+# Problems by how hard they are for RRT*: its restricted mean iterations to a first path.
+DIFFICULTY = (("easy (< 300)", 0, 300), ("medium (300-1000)", 300, 1000),
+              ("hard (> 1000)", 1000, np.inf))
+
+
 def summarise(res: dict, key: jax.Array, cfg: EvalConfig = EvalConfig()) -> dict:
-    """The numbers of ``evaluate_problems`` a table shows: mean heuristic metrics (and the share
-    of problems safe, connected, safe and connected, efficient), and per method beside RRT* the
-    median speedups to the first solution and to within 5 % of the optimum with 95 % intervals,
-    and success rates (a first solution) within 1/8, 1/4, 1/2 and all of the iterations."""
+    """The numbers of ``evaluate_problems`` a table shows, every one on the same problems:
+
+    - ``maps``, ``problems``, ``runs`` (per method) behind the table;
+    - mean heuristic metrics, and the share of problems safe, connected, safe and connected,
+      efficient;
+    - per method: success at the budget (a first path; within 5 %), the restricted mean
+      iterations to each, and first-path success within 1/8, 1/4, 1/2 and all of the budget;
+      beside RRT*, the speedups to the first path and to within 5 % (``stats.speedup``);
+    - ``informed_near_optimal_speedup``: HRRT* + informed against Informed RRT* (the learned
+      heuristic against the best planner that learns nothing), to within 5 %;
+    - ``by_difficulty``: HRRT*'s speedups on the problems whose RRT* restricted mean to a
+      first path is under 300 iterations, 300-1000, and over 1000."""
     m = res["metrics"]
     base = res["runs"]["rrt_star"]
-    summ = dict(problems=int(len(res["opt_cost"])),
-                heuristic={k: float(np.mean(v)) for k, v in m.items()})
+    T = cfg.iterations
+    B = int(len(res["opt_cost"]))
+    map_id = res.get("map_id")
+    if map_id is None:
+        map_id = np.arange(B)
+    sp = lambda b, n, mask=slice(None): speedup(b[:, mask], n[:, mask], key, T,  # noqa: E731
+                                                map_id_B=map_id[mask], n_boot=cfg.n_boot)
+    summ = dict(problems=B, maps=int(len(np.unique(map_id))), runs=int(base["first_iter"].size),
+                budget=T, heuristic={k: float(np.mean(v)) for k, v in m.items()})
     summ["heuristic"]["safe_and_connected"] = float(np.mean(m["safe"] & m["connected"]))
     if "hrrt_star" in res["runs"]:
         summ["heuristic"]["efficient"] = float(np.mean(efficient(m, base, res["runs"][
-            "hrrt_star"])))
+            "hrrt_star"], T)))
     if "oracle_metrics" in res:
         summ["oracle_heuristic"] = {k: float(np.mean(v)) for k, v in res["oracle_metrics"].items()}
     summ["methods"] = {}
-    budgets = [cfg.iterations // 8, cfg.iterations // 4, cfg.iterations // 2, cfg.iterations]
+    budgets = [T // 8, T // 4, T // 2, T]
     for name, r in res["runs"].items():
         row = dict(success={str(b): float(np.mean(r["first_iter"] <= b)) for b in budgets})
-        row["median_first_iter"] = float(np.median(r["first_iter"]))
-        row["median_near_optimal_iter"] = float(np.median(r["hit_1.05"]))
+        row["success_at_budget"] = dict(first=stats.success(r["first_iter"], T),
+                                        near_optimal=stats.success(r["hit_1.05"], T))
+        row["restricted_mean_first_iter"] = float(np.mean(stats.restricted_mean(
+            r["first_iter"], T)))
+        row["restricted_mean_near_optimal_iter"] = float(np.mean(stats.restricted_mean(
+            r["hit_1.05"], T)))
         if name != "rrt_star":
-            row["first_solution_speedup"] = speedup(base["first_iter"], r["first_iter"], key,
-                                                    cfg.n_boot)
-            row["near_optimal_speedup"] = speedup(base["hit_1.05"], r["hit_1.05"], key,
-                                                  cfg.n_boot)
+            row["first_solution_speedup"] = sp(base["first_iter"], r["first_iter"])
+            row["near_optimal_speedup"] = sp(base["hit_1.05"], r["hit_1.05"])
         summ["methods"][name] = row
+    runs = res["runs"]
+    if {"informed_rrt_star", "hrrt_star_informed"} <= set(runs):
+        summ["informed_near_optimal_speedup"] = sp(runs["informed_rrt_star"]["hit_1.05"],
+                                                   runs["hrrt_star_informed"]["hit_1.05"])
+    if "hrrt_star" in runs:
+        hard = stats.restricted_mean(base["first_iter"], T)
+        summ["by_difficulty"] = {}
+        for label, lo, hi in DIFFICULTY:
+            mask = np.flatnonzero((hard >= lo) & (hard < hi))
+            summ["by_difficulty"][label] = dict(
+                problems=int(len(mask)),
+                first_solution_speedup=sp(base["first_iter"], runs["hrrt_star"]["first_iter"],
+                                          mask),
+                near_optimal_speedup=sp(base["hit_1.05"], runs["hrrt_star"]["hit_1.05"], mask))
     if {"hrrt_star", "hrrt_star_oracle"} <= set(summ["methods"]):
         summ["oracle_gain_ratio"] = {
             f: gain_ratio(summ["methods"]["hrrt_star_oracle"][f]["median"],
@@ -303,17 +337,19 @@ def summarise(res: dict, key: jax.Array, cfg: EvalConfig = EvalConfig()) -> dict
         # the same problems (the first n) and budgets: is our RRT* baseline a fair one?
         idx = res["ompl_problems"]
         ours = {k: v[:, idx] for k, v in base.items()}
+        om = res["ompl"]
+        rm = lambda it: float(np.mean(stats.restricted_mean(it, T)))  # noqa: E731
         summ["ompl_check"] = dict(
-            problems=len(idx), runs=int(res["ompl"]["first_iter"].size),
-            ompl_median_first_iter=float(np.median(res["ompl"]["first_iter"])),
-            ours_median_first_iter=float(np.median(ours["first_iter"])),
-            ompl_median_near_optimal_iter=float(np.median(res["ompl"]["hit_1.05"])),
-            ours_median_near_optimal_iter=float(np.median(ours["hit_1.05"])),
-            ompl_success=float(np.mean(res["ompl"]["success"])),
+            problems=len(idx), runs=int(om["first_iter"].size),
+            ompl_restricted_mean_first_iter=rm(om["first_iter"]),
+            ours_restricted_mean_first_iter=rm(ours["first_iter"]),
+            ompl_restricted_mean_near_optimal_iter=rm(om["hit_1.05"]),
+            ours_restricted_mean_near_optimal_iter=rm(ours["hit_1.05"]),
+            ompl_success=float(np.mean(om["success"])),
             ours_success=float(np.mean(ours["success"])),
             # OMPL's iterations over ours: > 1 means OMPL needs more, our baseline is not slow
-            first_solution_ratio=speedup(res["ompl"]["first_iter"], ours["first_iter"], key,
-                                         cfg.n_boot),
-            near_optimal_ratio=speedup(res["ompl"]["hit_1.05"], ours["hit_1.05"], key,
-                                       cfg.n_boot))
+            first_solution_ratio=speedup(om["first_iter"], ours["first_iter"], key, T,
+                                         map_id_B=map_id[idx], n_boot=cfg.n_boot),
+            near_optimal_ratio=speedup(om["hit_1.05"], ours["hit_1.05"], key, T,
+                                       map_id_B=map_id[idx], n_boot=cfg.n_boot))
     return summ

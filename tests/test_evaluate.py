@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import evaluate, geometry
+from rgm_jax import evaluate, geometry, stats
 from rgm_jax.eval_suite import spread_over_maps
 
 
@@ -42,16 +42,57 @@ def test_metrics_by_hand():
 def test_speedup_statistic():
     rng = np.random.default_rng(0)
     new = rng.uniform(100, 1000, (16, 40))
-    key = jax.random.key(0)
-    sp = evaluate.speedup(3 * new, new, key)
+    key, T = jax.random.key(0), 4000
+    sp = evaluate.speedup(3 * new, new, key, T)
     assert sp["median"] == pytest.approx(3) and sp["ci95"] == pytest.approx([3, 3])
-    assert sp["problems"] == 40
-    base = new * rng.uniform(1, 5, (1, 40))
-    sp = evaluate.speedup(base, new, key)
-    assert sp["ci95"][0] <= sp["median"] <= sp["ci95"][1] and 1 < sp["median"] < 5
+    assert sp["problems"] == 40 and sp["maps"] == 40 and sp["runs"] == 640
+    base = new * rng.uniform(1, 3.9, (1, 40))
+    sp = evaluate.speedup(base, new, key, T)
+    assert sp["ci95"][0] <= sp["median"] <= sp["ci95"][1] and 1 < sp["median"] < 3.9
+    # censored at the budget, not infinite: every problem counts, with its success beside it
     never = np.full((16, 40), np.inf)
-    assert evaluate.speedup(never, never, key)["problems"] == 0  # neither reached: left out
-    assert evaluate.speedup(never, new, key)["median"] == np.inf  # only HRRT* reached it
+    sp = evaluate.speedup(never, never, key, T)
+    assert sp["median"] == 1 and sp["problems"] == 40 and sp["success_base"] == 0
+    sp = evaluate.speedup(never, new, key, T)
+    assert np.isfinite(sp["median"]) and sp["median"] == pytest.approx(
+        np.median(T / new.mean(0)))
+    assert sp["success_base"] == 0 and sp["success_new"] == 1
+    with pytest.raises(ValueError, match="must be equal"):
+        evaluate.speedup(new[:, :3], new, key, T)
+
+
+def test_restricted_mean_counts_censored_runs_at_the_budget():
+    it = np.array([[100.0, np.inf], [300.0, np.inf], [np.inf, 50.0]])
+    np.testing.assert_allclose(stats.restricted_mean(it, 1000), [(100 + 300 + 1000) / 3,
+                                                                 (1000 + 1000 + 50) / 3])
+    assert stats.success(it, 1000) == pytest.approx(3 / 6)
+    with pytest.raises(ValueError, match="budget"):
+        stats.restricted_mean(it, 0)
+
+
+def test_bootstrap_resamples_maps_then_runs():
+    """Problems on one map move together: with every problem on one map, only the runs are
+    resampled, so a set whose per-problem ratios differ but whose runs are identical has a
+    zero-width interval; with a map per problem the interval opens up."""
+    rng = np.random.default_rng(1)
+    new = np.tile(rng.uniform(100, 500, (1, 30)), (8, 1))  # identical runs within a problem
+    base = new * rng.uniform(1, 4, (1, 30))
+    one_map = stats.speedup(base, new, 4000, np.random.default_rng(0), map_id_B=np.zeros(30))
+    assert one_map["maps"] == 1 and one_map["ci95"][0] == one_map["ci95"][1] == one_map["median"]
+    many = stats.speedup(base, new, 4000, np.random.default_rng(0))
+    assert many["ci95"][0] < many["median"] < many["ci95"][1]
+    # pairs are kept: run k of both methods is resampled together, so two methods with the
+    # same runs give exactly 1 in every resample
+    twin = rng.uniform(100, 500, (8, 30))
+    exact = stats.speedup(twin, twin.copy(), 4000, np.random.default_rng(0))
+    assert exact["ci95"] == [1.0, 1.0] and exact["median"] == 1.0
+
+
+def test_map_ids_name_layouts():
+    occ = np.zeros((4, 8, 8), bool)
+    occ[1, 2, 2] = occ[3, 2, 2] = True
+    ids = evaluate.map_ids(occ)
+    assert ids[0] == ids[2] and ids[1] == ids[3] and ids[0] != ids[1]
 
 
 def test_planning_with_an_oracle_heuristic():
@@ -109,3 +150,8 @@ def test_eval_config_is_checked():
         evaluate.EvalConfig(iterations=250)
     with pytest.raises(ValueError, match="must hold 1.05"):
         evaluate.EvalConfig(target_ratios=(1.01, 1.1))
+
+
+def test_an_empty_set_has_no_speedup():
+    sp = stats.speedup(np.zeros((4, 0)), np.zeros((4, 0)), 100, np.random.default_rng(0))
+    assert sp["median"] is None and sp["problems"] == 0 and sp["success_new"] is None

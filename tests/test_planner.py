@@ -308,7 +308,7 @@ def test_informed_samples_stay_in_the_ellipse():
 
     s, g = jnp.array([4.0, 4.0]), jnp.array([12.0, 4.0])
     u = jax.random.uniform(jax.random.key(0), (2000, 16))
-    pts = jax.vmap(lambda v: sampling.informed(v, s, g, jnp.float32(10.0), 16, 16))(u)
+    pts = jax.vmap(lambda v: sampling.informed(v[:2], v, s, g, jnp.float32(10.0), 16, 16))(u)
     pts = np.asarray(pts)
     sums = np.linalg.norm(pts - np.asarray(s), axis=1) + np.linalg.norm(pts - np.asarray(g),
                                                                         axis=1)
@@ -324,3 +324,27 @@ def test_single_problem_api_matches_batch():
         one = plan(occ[0], s[0], g[0], key=jax.random.key(5), config=cfg)
     batch = plan_batch(occ, s, g, None, jax.random.key(5)[None], cfg)
     np.testing.assert_array_equal(one.cost, batch.cost[0])
+
+
+def test_common_random_numbers_pair_the_algorithms():
+    """Same key, same uniform samples: HRRT* that never samples its heuristic is RRT* bit for
+    bit, and Informed RRT* grows RRT*'s tree until its first path."""
+    b = slice(1, 3)  # the wall and the bug trap
+    heur = np.stack([geometry.corridor(OCC[i], START[i], GOAL[i], 0.2) for i in (1, 2)])
+    keys = jax.random.split(jax.random.key(4), (4, 2))
+    base = PlannerConfig(algorithm="rrt_star", iterations=600, max_nodes=1024, step=3.0)
+
+    def run(alg, h=None, **kw):
+        return jax.device_get(plan_batch(OCC[b], START[b], GOAL[b], h, keys,
+                                         base.replace(algorithm=alg, **kw)))
+
+    rrt_, never_h = run("rrt_star"), run("hrrt_star", heur.astype(np.float32), heuristic_prob=0.0)
+    for f in ("cost", "first_iter", "first_cost", "nodes", "cost_curve"):
+        np.testing.assert_array_equal(getattr(never_h, f), getattr(rrt_, f), err_msg=f)
+    for f in ("x", "y", "parent", "cost"):
+        np.testing.assert_array_equal(getattr(never_h.tree, f), getattr(rrt_.tree, f), err_msg=f)
+    informed = run("informed_rrt_star")
+    assert (rrt_.first_iter >= 0).all()
+    np.testing.assert_array_equal(informed.first_iter, rrt_.first_iter)
+    np.testing.assert_array_equal(informed.first_cost, rrt_.first_cost)
+    assert not np.array_equal(informed.cost_curve, rrt_.cost_curve)  # then they part

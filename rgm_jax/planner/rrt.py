@@ -74,27 +74,42 @@ def knn_count(n: jax.Array, cfg: PlannerConfig) -> jax.Array:
     return jnp.ceil(k_rrt * jnp.log(c)).astype(jnp.int32)
 
 
-def _n_base(cfg: PlannerConfig) -> int:
-    """Uniforms of the base sample: a point, or one (radius, angle) pair per informed try."""
-    return 2 * cfg.informed_tries if cfg.informed else 2
+# Common random numbers: each iteration's uniforms come from four streams, one key each, so
+# that every algorithm run with the same key sees the same goal-bias coins and the same uniform
+# base samples (HRRT* with heuristic_prob 0 is RRT* bit for bit; Informed RRT* grows RRT*'s
+# tree until its first path) and the comparisons between them are paired. Per iteration:
+# [goal coin, heuristic coin | base point (2) | informed tries (2 T) | heuristic cell, offset (3)].
+STREAMS = ("coins", "base", "informed", "heuristic")
+
+
+def _stream_widths(cfg: PlannerConfig) -> tuple[int, int, int, int]:
+    return 2, 2, 2 * cfg.informed_tries if cfg.informed else 0, 3 if cfg.uses_heuristic else 0
 
 
 def n_uniforms(cfg: PlannerConfig) -> int:
-    """Uniforms one iteration draws: goal bias and heuristic coins, the base sample, the
-    heuristic's cell and offset."""
-    return 2 + _n_base(cfg) + (3 if cfg.uses_heuristic else 0)
+    """Uniforms one iteration draws (the four streams' widths summed)."""
+    return sum(_stream_widths(cfg))
+
+
+def draw_uniforms(key: jax.Array, n: int, cfg: PlannerConfig) -> jax.Array:
+    """``[n, n_uniforms(cfg)]`` uniforms for ``n`` iterations, stream by stream: stream j's
+    values depend on (key, j, n) only, not on which other streams the algorithm uses."""
+    ks = jax.random.split(key, len(STREAMS))
+    parts = [jax.random.uniform(k, (n, w)) for k, w in zip(ks, _stream_widths(cfg), strict=True)
+             if w]
+    return jnp.concatenate(parts, axis=1)
 
 
 def _sample(u: jax.Array, t_state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
     u_goal, u_heur = u[0], u[1]
-    nb = _n_base(cfg)
-    u_base = u[2:2 + nb]
+    u_base = u[2:4]
+    n_tries = _stream_widths(cfg)[2]
     if cfg.informed:
-        x = sampling.informed(u_base, start, goal, t_state.best_cost, H, W)
+        x = sampling.informed(u_base, u[4:4 + n_tries], start, goal, t_state.best_cost, H, W)
     else:
         x = sampling.uniform(u_base, H, W)
     if cfg.uses_heuristic:
-        x_h = sampling.from_cdf(u[2 + nb:5 + nb], cdf, H, W)
+        x_h = sampling.from_cdf(u[4 + n_tries:7 + n_tries], cdf, H, W)
         # The paper: heuristic when P(i) > P_h, i.e. with probability heuristic_prob = 1 - P_h.
         use_h = (u_heur < cfg.heuristic_prob) & (cdf[-1] > 0)
         if cfg.informed:
@@ -291,7 +306,7 @@ def plan_one(
 
     def record(state, c):
         # One draw for the whole chunk: record c's randomness depends on (key, c) only.
-        u_IxU = jax.random.uniform(jax.random.fold_in(key, c), (cfg.record_every, n_uniforms(cfg)))
+        u_IxU = draw_uniforms(jax.random.fold_in(key, c), cfg.record_every, cfg)
 
         def body(i, s):
             return _iteration(s, c * cfg.record_every + i, occ_HxW, start, goal, cdf, opt_cost,

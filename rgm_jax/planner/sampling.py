@@ -35,12 +35,14 @@ def in_ellipse(x_2: jax.Array, start_2: jax.Array, goal_2: jax.Array, c_best: ja
     return jnp.linalg.norm(x_2 - start_2) + jnp.linalg.norm(x_2 - goal_2) <= c_best
 
 
-def informed(u_2T: jax.Array, start_2, goal_2, c_best, H: int, W: int) -> jax.Array:
+def informed(u_base_2: jax.Array, u_2T: jax.Array, start_2, goal_2, c_best, H: int, W: int
+             ) -> jax.Array:
     """Uniform in the ellipse with foci start, goal and major axis c_best, clipped to the map.
 
     ``T = len(u_2T) // 2`` draws are made at once and the first inside the map is kept
     (Gammell et al. 2014 sample the ellipse directly; rejection only handles its part off the
-    map). With no finite ``c_best`` yet the sample is uniform over the map (from ``u_2T[:2]``).
+    map). With no finite ``c_best`` yet the sample is uniform over the map, from ``u_base_2``:
+    the uniforms plain RRT* draws, so both grow the same tree until the first path.
     """
     tries = u_2T.shape[0] // 2
     c_min = jnp.linalg.norm(goal_2 - start_2)
@@ -56,4 +58,4 @@ def informed(u_2T: jax.Array, start_2, goal_2, c_best, H: int, W: int) -> jax.Ar
     pts = centre[None, :] + u[:, None] * d[None, :] + v[:, None] * jnp.stack([-d[1], d[0]])[None]
     on_map = (pts[:, 0] >= 0) & (pts[:, 0] < W) & (pts[:, 1] >= 0) & (pts[:, 1] < H)
     pick = pts[jnp.argmax(on_map)]
-    return jnp.where(finite, pick, uniform(u_2T[:2], H, W))
+    return jnp.where(finite, pick, uniform(u_base_2, H, W))
