@@ -34,6 +34,11 @@ SECTIONS = [
      "adversarial term at all."),
     ("Which losses train `small`", "python experiments/loss_choice.py --data data/small",
      "loss_choice.md", [], "The paper's losses against the options, same seed and batches."),
+    ("The planning budget, chosen on validation",
+     "python experiments/budget.py --data data/small_v2_corridor", "budget.md", [],
+     "RRT*'s success at a first path and at 5 % of the optimum against the budget, on the "
+     "validation split of the `small` dataset (corridor build): the evaluation's budget is "
+     "the smallest at which every family but mazes reaches 5 % in at least 90 % of runs."),
     ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [], ""),
     ("Data-parallel scaling (CPU simulation) and the paper preset per device",
      "python experiments/bench_devices.py", "devices.md", [], ""),

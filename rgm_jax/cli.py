@@ -163,6 +163,8 @@ def cmd_data_build(a: argparse.Namespace) -> int:
     cfg = data.PRESETS[a.preset]
     if a.seed is not None:
         cfg = dataclasses.replace(cfg, seed=a.seed)
+    if a.ground_truth is not None:
+        cfg = dataclasses.replace(cfg, gt=dataclasses.replace(cfg.gt, method=a.ground_truth))
     t0 = time.perf_counter()
     man = data.build(cfg, a.out)
     # Beside the manifest, not in it: a resumed build takes another time for the same data.
@@ -272,8 +274,10 @@ def cmd_eval(a: argparse.Namespace) -> int:
     if a.mpd:
         sets |= eval_suite.mpd_sets(a.mpd, a.per_family, jax.random.key(a.seed),
                                     state.config.size)
+    if a.maps:
+        sets |= eval_suite.folder_sets(a.maps, state.config.size)
     if not sets:
-        raise ValueError("nothing to evaluate: pass --data and/or --mpd")
+        raise ValueError("nothing to evaluate: pass --data, --mpd and/or --maps")
     radius = checkpoint.disk_radius(meta)
     summ, raw = eval_suite.run(state, sets, cfg, disk_radius=radius,
                                progress=not a.no_progress)
@@ -300,6 +304,11 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# data.PRESETS' names, spelled out: importing rgm_jax.data imports jax, which must wait until
+# a command has set its device flags (tests/test_data.py checks the two agree)
+DATA_PRESETS = ("tiny", "small_v1", "small", "paper")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -340,9 +349,13 @@ def build_parser() -> argparse.ArgumentParser:
     da = sub.add_parser("data", help="datasets")
     dsub = da.add_subparsers(dest="what", required=True)
     db = dsub.add_parser("build", help="build (or resume building) a dataset")
-    db.add_argument("--preset", choices=("tiny", "small", "paper"), required=True)
+    db.add_argument("--preset", choices=DATA_PRESETS, required=True,
+                    help="small_v1: the shipped checkpoint's dataset; small: 1500 training "
+                         "maps, validation and test splits")
     db.add_argument("--out", required=True)
     db.add_argument("--seed", type=int)
+    db.add_argument("--ground-truth", choices=("rrt50", "corridor"),
+                    help="override the preset's ground truth (rrt50: the paper's)")
     db.set_defaults(fn=cmd_data_build)
 
     tr = sub.add_parser("train", help="train the RGM on a dataset (rgm-jax data build)")
@@ -374,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a run or checkpoint directory")
     ev.add_argument("--data", help="dataset directory: its test split, every family")
     ev.add_argument("--mpd", help="directory of MPD .npz files (their test split)")
+    ev.add_argument("--maps", help="any folder of maps (.npy, .png, .map) with problems.json: "
+                                   "[{\"map\", \"start\": [x, y], \"goal\": [x, y]}, ...]")
     ev.add_argument("--out", required=True)
     ev.add_argument("--per-family", type=int, default=32)
     ev.add_argument("--seeds", type=int, default=8)

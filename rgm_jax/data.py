@@ -5,6 +5,11 @@ A dataset directory holds ``manifest.json`` and shards ``{split}-{family}-{k:04d
 not depend on which other shards exist: a killed build rerun with the same command writes the
 missing shards byte for byte as an uninterrupted build would.
 
+No map layout appears twice in a dataset: splits are taken in the order train, val, test, and
+a map whose layout an earlier map of its family already has is redrawn from a follow-up key
+(``layout_attempts``; maps cost milliseconds, so every build works the plan out in full). A
+family with few layouts (gaps) would otherwise put a training map into the test split.
+
 Shard arrays (P problems on M maps): ``maps`` bool [M, h, w] at the planning resolution,
 ``maps_model`` bool [M, s, s] and ``heuristic`` uint8 [P, s, s] (0..255) at the model
 resolution s, ``map_index`` int32 [P] (into ``maps``), ``start``, ``goal`` float32 [P, 2] at
@@ -14,6 +19,7 @@ the planning resolution, ``quality`` float32 [P] (rrt50: the runs' success rate)
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import tempfile
@@ -58,14 +64,21 @@ class DatasetConfig:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
 
-def _parts(train_maps, train_pairs, test_maps, test_pairs, split: maps.MapSplit | None = None):
+SPLITS = ("train", "val", "test")  # the order in which layouts are claimed
+
+
+def _parts(train_maps, train_pairs, test_maps, test_pairs, split: maps.MapSplit | None = None,
+           val_maps: int = 0, val_pairs: int = 0):
+    """Training maps of the training families; validation and test maps of every family."""
     split = split or maps.MapSplit()
     train = tuple(
         SplitSpec("train", f, m, p)
         for f, m, p in zip(split.train, train_maps, train_pairs, strict=True)
     )
-    test = tuple(SplitSpec("test", f, test_maps, test_pairs) for f in split.train + split.unseen)
-    return train + test
+    every = split.train + split.unseen
+    val = tuple(SplitSpec("val", f, val_maps, val_pairs) for f in every) if val_maps else ()
+    test = tuple(SplitSpec("test", f, test_maps, test_pairs) for f in every)
+    return train + val + test
 
 
 PRESETS = {
@@ -77,7 +90,12 @@ PRESETS = {
         gt=GroundTruthConfig(runs=8, iterations=3000),
         problems_per_shard=8,
     ),
-    "small": DatasetConfig("small", _parts((40, 17, 22), (8, 20, 8), 4, 8)),
+    # The shipped checkpoint's dataset (79 training maps, no validation split).
+    "small_v1": DatasetConfig("small_v1", _parts((40, 17, 22), (8, 20, 8), 4, 8)),
+    # Room to generalise: 500 maps of each training family (10 500 problems), a validation
+    # split of 32 maps and a test split of 64 maps of every family, 4 problems each.
+    "small": DatasetConfig("small", _parts((500, 500, 500), (7, 7, 7), 64, 4,
+                                           val_maps=32, val_pairs=4)),
     # The paper's training set: 200 / 83 / 112 maps with 20 / 50 / 20 pairs, planned at 201.
     "paper": DatasetConfig(
         "paper",
@@ -88,9 +106,47 @@ PRESETS = {
 }
 
 
-def _key(cfg: DatasetConfig, part: SplitSpec, m: int) -> jax.Array:
+def _key(cfg: DatasetConfig, part: SplitSpec, m: int, attempt: int = 0) -> jax.Array:
     tag = zlib.crc32(f"{part.split}/{part.family}".encode())
-    return jax.random.fold_in(jax.random.fold_in(jax.random.key(cfg.seed), tag), m)
+    k = jax.random.fold_in(jax.random.fold_in(jax.random.key(cfg.seed), tag), m)
+    return k if attempt == 0 else jax.random.fold_in(k, (1 << 21) + attempt)
+
+
+def _map(cfg: DatasetConfig, part: SplitSpec, m: int, attempt: int):
+    """Map ``m`` of ``part`` drawn at ``attempt``: (layout, occupancy at the planning
+    resolution, the key of its problems)."""
+    k_map, k_prob = jax.random.split(_key(cfg, part, m, attempt))
+    lay = maps.layout(part.family, k_map)
+    return lay, maps.rasterise(lay, cfg.plan_res), k_prob
+
+
+def layout_hash(occ) -> str:
+    """A map's identity: the sha256 of its occupancy grid (shape and cells)."""
+    occ = np.asarray(occ, bool)
+    return hashlib.sha256(str(occ.shape).encode() + np.packbits(occ).tobytes()).hexdigest()
+
+
+def layout_attempts(cfg: DatasetConfig, max_attempts: int = 100) -> dict[tuple[str, str], list]:
+    """(split, family) -> per map the first attempt whose layout no earlier map of the family
+    has (splits in ``SPLITS`` order, maps in index order)."""
+    out = {}
+    order = sorted(cfg.parts, key=lambda p: SPLITS.index(p.split))
+    for fam in dict.fromkeys(p.family for p in order):
+        seen = set()
+        for part in (p for p in order if p.family == fam):
+            out[part.split, fam] = att = []
+            for m in range(part.maps):
+                for a in range(max_attempts):
+                    h = layout_hash(_map(cfg, part, m, a)[1])
+                    if h not in seen:
+                        break
+                else:
+                    raise ValueError(f"{fam}: no new layout for {part.split} map {m} in "
+                                     f"{max_attempts} draws; the family has too few layouts "
+                                     f"for {cfg.name!r}")
+                seen.add(h)
+                att.append(a)
+    return out
 
 
 def shard_plan(cfg: DatasetConfig) -> list[tuple[str, SplitSpec, range]]:
@@ -105,14 +161,16 @@ def shard_plan(cfg: DatasetConfig) -> list[tuple[str, SplitSpec, range]]:
     return out
 
 
-def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range) -> tuple[dict, dict]:
-    """Arrays of one shard and its report (problems dropped, and why)."""
+def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range, attempts=None
+                ) -> tuple[dict, dict]:
+    """Arrays of one shard and its report (problems dropped, and why). ``attempts``: the maps'
+    draws (``layout_attempts(cfg)[part.split, part.family]``; worked out when not given)."""
     R, s = cfg.plan_res, cfg.model_res
+    if attempts is None:
+        attempts = layout_attempts(cfg)[part.split, part.family]
     occ_M, st, gl, owner = [], [], [], []
     for i, m in enumerate(idx):
-        k_map, k_prob = jax.random.split(_key(cfg, part, m))
-        lay = maps.layout(part.family, k_map)
-        occ = maps.rasterise(lay, R)
+        lay, occ, k_prob = _map(cfg, part, m, attempts[m])
         # The paper's bug-trap problems start inside the trap.
         trap = maps.trap_interior(lay, R) if part.family == "bugtrap" else None
         a, b = problems.sample_problems(
@@ -188,6 +246,7 @@ def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> 
             )
         done = {s["file"]: s for s in old.get("shards", [])}
     plan = shard_plan(cfg)
+    attempts = layout_attempts(cfg)
     shards = []
     for name, part, idx in tqdm(plan, desc=f"data {cfg.name}", disable=not progress):
         f = f"{name}.npz"
@@ -195,7 +254,7 @@ def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> 
         if prev is not None and (out / f).exists() and sha256(out / f) == prev["sha256"]:
             shards.append(prev)
             continue
-        arrays, report = build_shard(cfg, part, idx)
+        arrays, report = build_shard(cfg, part, idx, attempts[part.split, part.family])
         digest = _write_npz_atomic(out / f, arrays)
         shards.append(
             dict(

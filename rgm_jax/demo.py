@@ -57,7 +57,9 @@ def dataset_config(train: bool, preset: str = "small") -> data.DatasetConfig:
     ``train``, whose held-out evaluation needs the seen ones), plus, with ``train``, a tenth of
     its training maps. The same per-map keys, so the same maps and problems as the small
     dataset's (the ground truth is recomputed, with other random streams)."""
-    small = data.PRESETS[preset]
+    # The demo stays on the data of the shipped checkpoint (small_v1): its first test maps,
+    # and a tenth of its 79 training maps.
+    small = data.PRESETS["small_v1" if preset == "small" else preset]
     split = maps.MapSplit()
     test = tuple(dataclasses.replace(p, maps=min(p.maps, 2)) for p in small.parts
                  if p.split == "test" and (train or p.family in split.unseen))

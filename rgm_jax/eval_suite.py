@@ -16,20 +16,23 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import data, evaluate, geometry, mapio, problems, stats
+from rgm_jax import data, evaluate, geometry, ground_truth, mapio, problems, stats
 
 
-def dataset_sets(data_dir, per_family: int) -> dict[str, dict]:
+def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, dict]:
     """family -> {occ [B, H, W] (planning resolution), start, goal [B, 2], oracle [B, s, s],
-    group}: ``per_family`` test problems of each family, spread over its maps (the first
-    problem of every map, then the second, ...), so a small set still sees many maps."""
+    group}: ``per_family`` problems of each family from ``split`` (the final evaluation reads
+    "test"; choices are made on "val"), spread over its maps (the first problem of every map,
+    then the second, ...), so a small set still sees many maps."""
     man = json.loads((Path(data_dir) / "manifest.json").read_text())
     seen = set(man["config"]["split"]["train"])
-    fams = sorted({s["family"] for s in man["shards"] if s["split"] == "test"})
+    fams = sorted({s["family"] for s in man["shards"] if s["split"] == split})
+    if not fams:
+        raise ValueError(f"{data_dir}: no {split!r} split in this dataset")
     out = {}
     for fam in fams:
-        d = data.load(data_dir, "test", families=(fam,))
-        files = [s for s in man["shards"] if s["split"] == "test" and s["family"] == fam]
+        d = data.load(data_dir, split, families=(fam,))
+        files = [s for s in man["shards"] if s["split"] == split and s["family"] == fam]
         maps_, ids = zip(*(_plan_maps(Path(data_dir) / s["file"]) for s in files), strict=True)
         offsets = np.cumsum([0] + [len(m) for m in maps_[:-1]])
         map_id = np.concatenate([i + o for i, o in zip(ids, offsets, strict=True)])
@@ -75,6 +78,73 @@ def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64) -> 
     return out
 
 
+def folder_sets(maps_dir, model_size: int, eps: float = 0.1) -> dict[str, dict]:
+    """The same fields from any folder of maps: ``maps_dir/problems.json`` lists problems
+    ``{"map": "name.npy" | ".png" | ".map", "start": [x, y], "goal": [x, y]}`` (an
+    ``"optimal_cost"`` may be given; otherwise the exact optimum is computed). One set per map
+    size (a set is one batch), all in the group named after the folder; the oracle is the
+    near-optimal corridor (``eps``), resampled to the model's size, as no ground truth comes
+    with the maps. Bad entries are refused with their index and what is wrong."""
+    root = Path(maps_dir)
+    pj = root / "problems.json"
+    if not pj.is_file():
+        raise FileNotFoundError(f"{pj}: no problems.json (a list of {{\"map\", \"start\", "
+                                "\"goal\"}} entries)")
+    try:
+        entries = json.loads(pj.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{pj}: not JSON ({e})") from None
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"{pj}: must be a non-empty list of problems")
+    cache, rows = {}, []
+    for i, e in enumerate(entries):
+        where = f"{pj} entry {i}"
+        if not isinstance(e, dict) or not {"map", "start", "goal"} <= set(e):
+            raise ValueError(f"{where}: needs \"map\", \"start\" and \"goal\", got {e!r}")
+        if e["map"] not in cache:
+            occ = mapio.load_map(root / e["map"])
+            if occ.shape[0] != occ.shape[1]:
+                raise ValueError(f"{where}: {e['map']} is {occ.shape[0]} x {occ.shape[1]}; "
+                                 "the evaluation takes square maps")
+            cache[e["map"]] = occ
+        occ = cache[e["map"]]
+        pts = []
+        for k in ("start", "goal"):
+            p = np.asarray(e[k], np.float64)
+            if p.shape != (2,) or not np.isfinite(p).all():
+                raise ValueError(f"{where}: {k} must be [x, y], got {e[k]!r}")
+            c, r = int(np.floor(p[0])), int(np.floor(p[1]))
+            if not (0 <= c < occ.shape[1] and 0 <= r < occ.shape[0]) or occ[r, c]:
+                raise ValueError(f"{where}: {k} {e[k]} is off the map or on an obstacle of "
+                                 f"{e['map']}")
+            pts.append(p)
+        opt = e.get("optimal_cost")
+        if opt is not None and not (isinstance(opt, int | float) and opt > 0):
+            raise ValueError(f"{where}: optimal_cost must be a positive number, got {opt!r}")
+        rows.append((occ, pts[0], pts[1], np.nan if opt is None else float(opt)))
+    out = {}
+    sizes = sorted({r[0].shape for r in rows})
+    for shape in sizes:
+        sel = [r for r in rows if r[0].shape == shape]
+        occ = np.stack([r[0] for r in sel])
+        st, gl = np.stack([r[1] for r in sel]), np.stack([r[2] for r in sel])
+        opt = np.array([r[3] for r in sel])
+        missing = np.isnan(opt)
+        if missing.any():
+            opt[missing] = evaluate.optimal_costs(occ[missing], st[missing], gl[missing])
+        if not np.isfinite(opt).all():
+            bad = [i for i, r in enumerate(rows) if r[0].shape == shape][
+                int(np.flatnonzero(~np.isfinite(opt))[0])]
+            raise ValueError(f"{pj} entry {bad}: the goal cannot be reached from the start")
+        oracle = ground_truth.to_model_res(np.stack([
+            geometry.corridor(o, a, b, eps) for o, a, b in zip(occ, st, gl, strict=True)]),
+            model_size).astype(np.float32)
+        name = root.name if len(sizes) == 1 else f"{root.name} {shape[0]}x{shape[1]}"
+        out[name] = dict(occ=occ, start=st, goal=gl, oracle=oracle, opt_cost=opt,
+                         group=root.name)
+    return out
+
+
 def _concat(results: list[dict]) -> dict:
     """Problems of several families as one set (runs concatenated along the problem axis)."""
     cat = lambda xs, ax: np.concatenate(xs, axis=ax)  # noqa: E731
@@ -107,12 +177,13 @@ def run(state, sets: dict[str, dict], cfg: evaluate.EvalConfig, *, disk_radius: 
         raw[name] = evaluate.evaluate_problems(state, s["occ"], s["start"], s["goal"],
                                                jax.random.fold_in(key, i),
                                                oracle_BxSxS=s["oracle"],
+                                               opt_cost_B=s.get("opt_cost"),
                                                disk_radius=disk_radius, cfg=cfg)
     k_sum = jax.random.fold_in(key, 1 << 20)
     families = {n: evaluate.summarise(r, k_sum, cfg) | {"group": sets[n]["group"]}
                 for n, r in raw.items()}
     groups = {}
-    for g in ("seen", "unseen", "mpd"):
+    for g in dict.fromkeys(s["group"] for s in sets.values()):
         members = [raw[n] for n in raw if sets[n]["group"] == g]
         if members:
             summ = evaluate.summarise(_concat(members), k_sum, cfg)
@@ -172,12 +243,14 @@ def markdown(summ: dict) -> str:
              "are censored there: speedup = median over problems of (RRT*'s restricted mean "
              "iterations / the method's), 95 % two-level bootstrap interval (maps, then runs); "
              "every method on the same problems. Success = share of runs within the budget. "
+             "Connected: 4-connected (the planner's grid), on the heuristic's free cells. "
              "Oracle gap = the oracle's median speedup / the model's (1: the model does as well "
              "as the ground truth). The last column is the learned heuristic against the best "
              "planner that learns nothing: HRRT* + informed sampling over Informed RRT*.", ""]
     for title, rows in (("Groups", summ["groups"]), ("Families", summ["families"])):
         lines += [f"## {title}", "", "| set | maps | problems | runs | safe | connected | "
-                  "safe & conn. | IoU | HRRT* first | HRRT* 5 % | success 5 % RRT* / HRRT* | "
+                  "safe & conn. | IoU GT / corridor | HRRT* first | HRRT* 5 % | "
+                  "success 5 % RRT* / HRRT* | "
                   "oracle first | oracle 5 % | oracle gap first / 5 % | Informed RRT* 5 % | "
                   "HRRT*+inf. vs Informed 5 % |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | "
@@ -191,7 +264,8 @@ def markdown(summ: dict) -> str:
             lines.append(
                 f"| {name} | {r.get('maps', 'n/a')} | {r['problems']} | {r.get('runs', 'n/a')} | "
                 f"{h['safe']:.2f} | {h['connected']:.2f} | "
-                f"{h['safe_and_connected']:.2f} | {_f(h.get('iou'))} | "
+                f"{h['safe_and_connected']:.2f} | {_f(h.get('iou'))} / "
+                f"{_f(h.get('iou_corridor'))} | "
                 f"{sp('hrrt_star', 'first_solution_speedup')} | "
                 f"{sp('hrrt_star', 'near_optimal_speedup')} | "
                 f"{ok('rrt_star')} / {ok('hrrt_star')} | "

@@ -4,9 +4,13 @@ Heuristic quality (``heuristic_metrics``), per problem, with H = {cells with h >
 
 - ``mass_on_obstacles``: the share of the heuristic's mass (sum of h) on obstacle cells;
   ``safe``: no cell of H is an obstacle;
-- ``connected``: H's free cells plus the start and goal cells hold an 8-connected chain from
-  the start cell to the goal cell (``ground_truth.connects``);
-- ``iou``, ``dice``: H against the ground truth's cells > 0.5; ``area_ratio``: |H| / free cells.
+- ``connected``: H's free cells plus the start and goal cells hold a 4-connected chain from
+  the start cell to the goal cell (``ground_truth.connects``), as the problems and the planner's
+  grid are 4-connected; ``connected_8`` allows corner steps (what earlier tables reported);
+- ``iou``, ``dice``: H against the ground truth's cells > 0.5 (whichever the dataset holds);
+  ``iou_corridor``: H against the near-optimal corridor (cells on a path within 10 % of the
+  optimum, ``geometry.corridor``), so that IoU is known against both ground truths;
+  ``area_ratio``: |H| / free cells.
 
 Planning (``planning_runs``): S seeds of each of B problems in one ``plan_batch`` call per
 algorithm, with the exact optimum known, so every run reports its first-solution iteration and
@@ -90,8 +94,10 @@ def heuristic_metrics(h_BxSxS, occ_BxSxS, start_Bx2, goal_Bx2, gt_BxSxS=None,
     out = dict(
         mass_on_obstacles=(h * occ).sum(ax) / np.maximum(h.sum(ax), 1e-12),
         safe=~(H & occ).any(ax),
-        connected=np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b])
+        connected=np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b], 4)
                             for b in range(len(h))]),
+        connected_8=np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b])
+                              for b in range(len(h))]),
         area_ratio=H.sum(ax) / np.maximum((~occ).sum(ax), 1),
     )
     if gt_BxSxS is not None:
@@ -215,7 +221,7 @@ METHODS = {
 
 
 def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, key, *,
-                      oracle_BxSxS=None, disk_radius: float = 2.0,
+                      oracle_BxSxS=None, opt_cost_B=None, disk_radius: float = 2.0,
                       cfg: EvalConfig = EvalConfig(), methods=tuple(METHODS)) -> dict:
     """Heuristic quality and planning runs for B problems on maps at the planning resolution
     (start, goal in its cells). The model sees the maps area-resampled to its input size. The
@@ -232,10 +238,15 @@ def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, k
     h = predict(state, occ_m, st, gl, k_pred, disk_radius=disk_radius)[-1]
     out = dict(heuristic=h, metrics=heuristic_metrics(h, occ_m, st, gl, oracle_BxSxS,
                                                       cfg.threshold))
+    corr = ground_truth.to_model_res(np.stack([geometry.corridor(o, a, b, 0.1) for o, a, b in
+                                               zip(occ, start_Bx2, goal_Bx2, strict=True)]), s)
+    H, C = h > cfg.threshold, corr > 0.5
+    out["metrics"]["iou_corridor"] = (H & C).sum((1, 2)) / np.maximum((H | C).sum((1, 2)), 1)
     if oracle_BxSxS is not None:
         out["oracle_metrics"] = heuristic_metrics(oracle_BxSxS, occ_m, st, gl, oracle_BxSxS,
                                                   cfg.threshold)
-    opt = optimal_costs(occ, start_Bx2, goal_Bx2)
+    opt = optimal_costs(occ, start_Bx2, goal_Bx2) if opt_cost_B is None else np.asarray(
+        opt_cost_B, np.float64)  # the exact optimum, unless the caller knows it
     out["opt_cost"] = opt
     out["map_id"] = map_ids(occ)
     heur = {"model": h, "oracle": oracle_BxSxS}

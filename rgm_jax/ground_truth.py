@@ -138,9 +138,12 @@ def to_model_res(x_PxHxW: np.ndarray, size: int) -> np.ndarray:
     return np.clip(np.asarray(y), 0.0, 1.0)
 
 
-def connects(mask_HxW: np.ndarray, start_2, goal_2) -> bool:
-    """Whether the mask (plus the start and goal cells) holds an 8-connected chain of cells
-    from the start cell to the goal cell."""
+def connects(mask_HxW: np.ndarray, start_2, goal_2, connectivity: int = 8) -> bool:
+    """Whether the mask (plus the start and goal cells) holds a chain of cells from the start
+    cell to the goal cell, neighbours sharing a side (``connectivity`` 4) or a side or a corner
+    (8)."""
+    if connectivity not in (4, 8):
+        raise ValueError(f"connectivity={connectivity!r}: 4 or 8")
     m = np.asarray(mask_HxW, bool).copy()
     H, W = m.shape
     cells = []
@@ -148,5 +151,6 @@ def connects(mask_HxW: np.ndarray, start_2, goal_2) -> bool:
         c, r = min(int(p[0]), W - 1), min(int(p[1]), H - 1)
         m[r, c] = True
         cells.append((r, c))
-    lab, _ = scipy.ndimage.label(m, structure=np.ones((3, 3), bool))
+    structure = np.ones((3, 3), bool) if connectivity == 8 else None  # None: 4-connected
+    lab, _ = scipy.ndimage.label(m, structure=structure)
     return lab[cells[0]] == lab[cells[1]] != 0

@@ -194,10 +194,14 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
     train_fams = tuple(manifest["config"]["split"]["train"])
     d_train = data_lib.load(data_dir, "train")
     check_data(d_train, model, data_dir)
+    # The monitor watches the validation split; a dataset without one (small_v1) falls back to
+    # its test split, then to training problems. config.json records which (``monitor_split``).
+    splits = {s["split"] for s in manifest["shards"]}
+    monitor_split = next((s for s in ("val", "test") if s in splits), "train")
     try:
-        d_eval = data_lib.load(data_dir, "test", families=train_fams)
+        d_eval = data_lib.load(data_dir, monitor_split, families=train_fams)
     except ValueError:  # no held-out problems of the training families: watch training ones
-        d_eval = d_train
+        d_eval, monitor_split = d_train, "train"
     if run.batch_size > len(d_train["start"]):
         raise ValueError(f"batch_size={run.batch_size} exceeds the {len(d_train['start'])} "
                          f"training problems in {data_dir}")
@@ -259,7 +263,8 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
                 last = _record(step, "train", {k: v for k, v in m.items() if k != "finite"})
                 log.write(json.dumps(last) + "\n")
                 if step % run.eval_every == 0 or step == run.steps:
-                    last_eval = _record(step, "eval", _eval_jit(state, ev, k_eval))
+                    last_eval = _record(step, "eval", _eval_jit(state, ev, k_eval)) | dict(
+                        split=monitor_split)
                     log.write(json.dumps(last_eval) + "\n")
                 log.flush()
                 if step % run.figure_every == 0 or step == run.steps:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rgm_jax import data, geometry, ground_truth
+from rgm_jax import maps as maps_lib
 
 CFG = data.PRESETS["tiny"]
 
@@ -192,3 +193,29 @@ def test_a_build_killed_with_sigkill_then_rerun_equals_an_uninterrupted_one(buil
     again = json.loads((run / "manifest.json").read_text())
     assert again["complete"] and again["shards"] == man["shards"]  # same files, same hashes
     assert _files(run) == _files(out)
+
+
+def test_no_layout_appears_twice_across_the_splits():
+    """The small preset's plan, worked out in full: every map of a family has a layout no other
+    map of the family has, across train, val and test; gaps needs redraws to get there."""
+    from rgm_jax.cli import DATA_PRESETS
+
+    assert set(DATA_PRESETS) == set(data.PRESETS)
+    cfg = data.PRESETS["small"]
+    att = data.layout_attempts(cfg)
+    for fam in ("bugtrap", "gaps", "rooms", "forest", "maze"):
+        seen = {}
+        for part in (p for p in cfg.parts if p.family == fam):
+            for m in range(part.maps):
+                h = data.layout_hash(data._map(cfg, part, m, att[part.split, fam][m])[1])
+                assert h not in seen, (fam, part.split, m, seen.get(h))
+                seen[h] = (part.split, m)
+        assert len(seen) == sum(p.maps for p in cfg.parts if p.family == fam)
+    assert sum(a > 0 for (s, f), v in att.items() if f == "gaps" for a in v) >= 1
+    # the shipped checkpoint's dataset needed no redraw: its shards are what they were
+    assert all(a == 0 for v in data.layout_attempts(data.PRESETS["small_v1"]).values() for a in v)
+    counts = {s: sum(p.maps * p.pairs for p in cfg.parts if p.split == s) for s in data.SPLITS}
+    assert counts["train"] >= 10_000
+    assert all(p.maps >= 32 for p in cfg.parts if p.split == "val")
+    assert all(p.maps >= 64 for p in cfg.parts if p.split == "test")
+    assert {p.family for p in cfg.parts if p.split == "val"} == set(maps_lib.FAMILIES)

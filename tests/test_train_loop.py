@@ -191,6 +191,42 @@ def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
     assert (out / "eval_speedups.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_eval_on_any_folder_of_maps(full_run, tmp_path):
+    """``rgm-jax eval --maps DIR``: map files of two sizes and problems.json, one group named
+    after the folder, the optimum computed where it is not given; bad entries named."""
+    from rgm_jax import mapio
+
+    d = tmp_path / "my maps"
+    d.mkdir()
+    wall = np.zeros((32, 32), bool)
+    wall[4:28, 15:17] = True
+    np.save(d / "wall.npy", wall)
+    big = np.zeros((48, 48), bool)
+    big[10:38, 20:24] = True
+    mapio.save_png(d / "big.png", big)
+    probs = [dict(map="wall.npy", start=[4.5, 16.5], goal=[27.5, 16.5]),
+             dict(map="wall.npy", start=[2.5, 2.5], goal=[29.5, 29.5], optimal_cost=38.184),
+             dict(map="big.png", start=[5.5, 24.5], goal=[42.5, 24.5])]
+    (d / "problems.json").write_text(json.dumps(probs))
+    out = tmp_path / "eval"
+    assert main(["eval", "--run", str(full_run[0]), "--maps", str(d), "--out", str(out),
+                 "--seeds", "2", "--iterations", "300", "--ompl-problems", "0",
+                 "--no-progress"]) == 0
+    summ = json.loads((out / "eval.json").read_text())
+    assert set(summ["groups"]) == {"my maps"}
+    assert set(summ["families"]) == {"my maps 32x32", "my maps 48x48"}
+    g = summ["groups"]["my maps"]
+    assert g["problems"] == 3 and g["maps"] == 2 and g["runs"] == 2 * 3
+    for k in ("first_solution_speedup", "near_optimal_speedup", "informed_near_optimal_speedup"):
+        assert g[k]["problems"] == 3, k
+    assert set(g["methods"]["rrt_star"]["success_at_budget"]) == {"first", "near_optimal"}
+    assert "| my maps |" in (out / "eval.md").read_text()
+    bad = [dict(map="wall.npy", start=[16.0, 10.5], goal=[27.5, 16.5])]  # start in the wall
+    (d / "problems.json").write_text(json.dumps(bad))
+    assert main(["eval", "--run", str(full_run[0]), "--maps", str(d), "--out", str(out),
+                 "--no-progress"]) == 2
+
+
 def test_heuristic_and_plan_with_a_checkpoint_on_a_map_of_another_size(full_run, tmp_path):
     run, start, goal = str(full_run[0]), "30.5,32.5", "5.5,32.5"
     common = ["--map", "examples/bugtrap.map", "--start", start, "--goal", goal]
