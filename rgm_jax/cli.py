@@ -272,8 +272,14 @@ def cmd_eval(a: argparse.Namespace) -> int:
                               heuristic_prob=a.heuristic_prob, ompl_problems=a.ompl_problems)
     sets = eval_suite.dataset_sets(a.data, a.per_family) if a.data else {}
     if a.mpd:
+        gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
+        if a.data:
+            from rgm_jax.ground_truth import GroundTruthConfig
+
+            man = json.loads((Path(a.data) / "manifest.json").read_text())
+            gt = GroundTruthConfig(**man["config"]["gt"])
         sets |= eval_suite.mpd_sets(a.mpd, a.per_family, jax.random.key(a.seed),
-                                    state.config.size)
+                                    state.config.size, gt)
     if a.maps:
         sets |= eval_suite.folder_sets(a.maps, state.config.size)
     if not sets:

@@ -61,20 +61,36 @@ def spread_over_maps(map_id_P: np.ndarray, n: int) -> np.ndarray:
     return np.lexsort((np.arange(len(map_id_P)), rank))[:n]
 
 
-def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64) -> dict[str, dict]:
+def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64,
+             gt: ground_truth.GroundTruthConfig | None = None) -> dict[str, dict]:
     """``mpd/<name>`` -> the same fields, from the test split of every MPD file in
-    ``mpd_dir``, starts drawn as Neural A* draws them (``problems.mpd_problems``)."""
+    ``mpd_dir``: a random sample of ``per_family`` maps with no layout twice (MPD files repeat
+    layouts), starts drawn as Neural A* draws them (``problems.mpd_problems``). The oracle is
+    built as for the dataset groups, by ``gt`` (pass the dataset's ground-truth config;
+    default: the corridor at eps 0.1, the dataset builds' default)."""
+    gt = gt or ground_truth.GroundTruthConfig(method="corridor")
     out = {}
     for f in sorted(Path(mpd_dir).glob("*.npz")):
-        occ = mapio.load_mpd(f, "test")[:per_family]
-        goals = mapio.load_mpd_goals(f, "test")[:per_family]
-        s, g = problems.mpd_problems(occ, goals, jax.random.fold_in(key, len(out)))
+        k_pick, k_prob, k_gt = jax.random.split(jax.random.fold_in(key, len(out)), 3)
+        occ_all = mapio.load_mpd(f, "test")
+        goals_all = mapio.load_mpd_goals(f, "test")
+        order = np.asarray(jax.random.permutation(k_pick, len(occ_all)))
+        seen, pick = set(), []
+        for i in order:
+            h = data.layout_hash(occ_all[i])
+            if h not in seen:
+                seen.add(h)
+                pick.append(int(i))
+            if len(pick) == per_family:
+                break
+        occ, goals = occ_all[pick], goals_all[pick]
+        s, g = problems.mpd_problems(occ, goals, k_prob)
         k = max(1, model_size // occ.shape[-1])
         occ = occ.repeat(k, axis=1).repeat(k, axis=2)
         s, g = s * k, g * k
-        oracle = np.stack([geometry.corridor(o, a, b, 0.05)
-                           for o, a, b in zip(occ, s, g, strict=True)]).astype(np.float32)
-        out[f"mpd/{f.stem}"] = dict(occ=occ, start=s, goal=g, oracle=oracle, group="mpd")
+        mask, _ = ground_truth.compute(occ, s, g, k_gt, gt)
+        out[f"mpd/{f.stem}"] = dict(occ=occ, start=s, goal=g, group="mpd",
+                                    oracle=ground_truth.to_model_res(mask, model_size))
     return out
 
 

@@ -155,3 +155,18 @@ def test_eval_config_is_checked():
 def test_an_empty_set_has_no_speedup():
     sp = stats.speedup(np.zeros((4, 0)), np.zeros((4, 0)), 100, np.random.default_rng(0))
     assert sp["median"] is None and sp["problems"] == 0 and sp["success_new"] is None
+
+
+def test_mpd_sample_has_no_layout_twice(tmp_path):
+    from pathlib import Path
+
+    from rgm_jax import data, eval_suite
+
+    mpd = Path(__file__).resolve().parents[2] / "shared" / "data" / "mpd"
+    if not (mpd / "alternating_gaps.npz").exists():
+        pytest.skip(f"{mpd}: the MPD maps are not on this machine")
+    (tmp_path / "alternating_gaps.npz").symlink_to(mpd / "alternating_gaps.npz")
+    s = eval_suite.mpd_sets(tmp_path, 32, jax.random.key(0))["mpd/alternating_gaps"]
+    hashes = [data.layout_hash(o) for o in s["occ"]]
+    assert len(hashes) == len(set(hashes)) == 18  # the file's 100 test maps hold 18 layouts
+    assert s["oracle"].shape == (18, 64, 64) and s["oracle"].max() == 1.0
