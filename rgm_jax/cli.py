@@ -398,7 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", required=True)
     ev.add_argument("--per-family", type=int, default=32)
     ev.add_argument("--seeds", type=int, default=8)
-    ev.add_argument("--iterations", type=int, default=4000)
+    ev.add_argument("--iterations", type=int, default=6000,
+                    help="planning budget (chosen on validation: experiments/budget.py)")
     ev.add_argument("--heuristic-prob", type=float, default=0.6)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--ompl-problems", type=int, default=4,

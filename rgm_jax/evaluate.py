@@ -38,7 +38,7 @@ from rgm_jax.planner import PlannerConfig, plan_batch
 class EvalConfig:
     threshold: float = 0.5  # h > threshold is "in the heuristic"
     seeds: int = 16  # runs per problem and algorithm (the paper's four-map figure: 120)
-    iterations: int = 4000
+    iterations: int = 6000  # chosen on validation: experiments/budget.py, docs/config.md
     step: float = 3.0
     heuristic_prob: float = 0.6  # HRRT* samples the heuristic with this probability
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)
