@@ -16,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import data, evaluate, geometry, ground_truth, mapio, problems, stats
+from rgm_jax import data, evaluate, ground_truth, mapio, problems, stats
 
 
 def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, dict]:
@@ -124,37 +124,30 @@ def folder_sets(maps_dir, model_size: int, eps: float = 0.1) -> dict[str, dict]:
                                  "the evaluation takes square maps")
             cache[e["map"]] = occ
         occ = cache[e["map"]]
-        pts = []
-        for k in ("start", "goal"):
-            p = np.asarray(e[k], np.float64)
-            if p.shape != (2,) or not np.isfinite(p).all():
-                raise ValueError(f"{where}: {k} must be [x, y], got {e[k]!r}")
-            c, r = int(np.floor(p[0])), int(np.floor(p[1]))
-            if not (0 <= c < occ.shape[1] and 0 <= r < occ.shape[0]) or occ[r, c]:
-                raise ValueError(f"{where}: {k} {e[k]} is off the map or on an obstacle of "
-                                 f"{e['map']}")
-            pts.append(p)
+        try:
+            st, gl = problems.make_problem(occ, e["start"], e["goal"])
+        except ValueError as err:
+            raise ValueError(f"{where} ({e['map']}): {err}") from None
         opt = e.get("optimal_cost")
         if opt is not None and not (isinstance(opt, int | float) and opt > 0):
             raise ValueError(f"{where}: optimal_cost must be a positive number, got {opt!r}")
-        rows.append((occ, pts[0], pts[1], np.nan if opt is None else float(opt)))
+        rows.append((i, occ, st, gl, np.nan if opt is None else float(opt)))
     out = {}
-    sizes = sorted({r[0].shape for r in rows})
+    sizes = sorted({r[1].shape for r in rows})
     for shape in sizes:
-        sel = [r for r in rows if r[0].shape == shape]
-        occ = np.stack([r[0] for r in sel])
-        st, gl = np.stack([r[1] for r in sel]), np.stack([r[2] for r in sel])
-        opt = np.array([r[3] for r in sel])
+        sel = [r for r in rows if r[1].shape == shape]
+        occ = np.stack([r[1] for r in sel])
+        st, gl = np.stack([r[2] for r in sel]), np.stack([r[3] for r in sel])
+        opt = np.array([r[4] for r in sel])
         missing = np.isnan(opt)
         if missing.any():
             opt[missing] = evaluate.optimal_costs(occ[missing], st[missing], gl[missing])
         if not np.isfinite(opt).all():
-            bad = [i for i, r in enumerate(rows) if r[0].shape == shape][
-                int(np.flatnonzero(~np.isfinite(opt))[0])]
+            bad = sel[int(np.flatnonzero(~np.isfinite(opt))[0])][0]
             raise ValueError(f"{pj} entry {bad}: the goal cannot be reached from the start")
-        oracle = ground_truth.to_model_res(np.stack([
-            geometry.corridor(o, a, b, eps) for o, a, b in zip(occ, st, gl, strict=True)]),
-            model_size).astype(np.float32)
+        mask, _ = ground_truth.corridor(occ, st, gl, ground_truth.GroundTruthConfig(
+            method="corridor", eps=eps))
+        oracle = ground_truth.to_model_res(mask, model_size)
         name = root.name if len(sizes) == 1 else f"{root.name} {shape[0]}x{shape[1]}"
         out[name] = dict(occ=occ, start=st, goal=gl, oracle=oracle, opt_cost=opt,
                          group=root.name)

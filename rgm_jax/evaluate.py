@@ -185,9 +185,8 @@ def speedup(base_SxB, new_SxB, key: jax.Array, budget: int, *, map_id_B=None,
 def map_ids(occ_BxHxW) -> np.ndarray:
     """Per problem ``[B]``: an integer naming its map, equal for problems on the same layout
     (the bootstrap resamples maps, whose problems are not independent)."""
-    occ = np.asarray(occ_BxHxW, bool)
-    keys = [np.packbits(o).tobytes() + bytes(str(o.shape), "ascii") for o in occ]
-    return np.unique(np.array(keys, dtype=object), return_inverse=True)[1].astype(np.int64)
+    keys = [data.layout_hash(o) for o in np.asarray(occ_BxHxW, bool)]
+    return np.unique(np.array(keys), return_inverse=True)[1].astype(np.int64)
 
 
 def gain_ratio(oracle, model) -> float | None:

@@ -69,14 +69,14 @@ def speedup(base_SxB, new_SxB, budget: int, rng: np.random.Generator, *, map_id_
                     success_base=None, success_new=None)
     out = dict(maps=int(len(np.unique(map_id))), problems=int(B), runs=int(S * B),
                success_base=success(base_SxB, budget), success_new=success(new_SxB, budget))
-    ratio = lambda x, y: x.mean(0) / np.maximum(y.mean(0), 1.0)  # noqa: E731  (as ``ratios``)
     _, inv = np.unique(map_id, return_inverse=True)
     members = [np.flatnonzero(inv == m) for m in range(inv.max() + 1)]
     boot = np.empty(n_boot)
     for i in range(n_boot):
         P = np.concatenate([members[m] for m in rng.integers(0, len(members), len(members))])
         k = rng.integers(0, S, (S, len(P)))  # the same run draws for both: pairs kept
-        boot[i] = np.median(ratio(np.take_along_axis(a[:, P], k, 0),
-                                  np.take_along_axis(b[:, P], k, 0)))
+        boot[i] = np.median(ratios(np.take_along_axis(a[:, P], k, 0),
+                                   np.take_along_axis(b[:, P], k, 0), budget))
     lo, hi = np.percentile(boot, [2.5, 97.5])
-    return dict(median=float(np.median(ratio(a, b))), ci95=[float(lo), float(hi)], **out)
+    return dict(median=float(np.median(ratios(a, b, budget))), ci95=[float(lo), float(hi)],
+                **out)

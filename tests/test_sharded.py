@@ -41,10 +41,11 @@ def test_sharded_planning_matches_one_device():
 
 
 # The equivalence checks run in float64. In float32 the data-parallel and the one-device step
-# differ by up to ~1e-2 in G's gradient on some CPUs, and which of the two is the less accurate
-# depends on which reductions XLA:CPU hands to YNNPACK (experiments/f32_equivalence.py,
-# docs/model.md "Equivalence tests"); in float64 the same reduction orders agree to ~1e-14, so
-# a tolerance of 1e-9 passes any summation order and fails any different computation.
+# differ in G's gradient far beyond float32 rounding on some CPUs, and which of the two is the
+# less accurate depends on which reductions XLA:CPU hands to YNNPACK; in float64 summation
+# order stays orders of magnitude below 1e-9, so that tolerance passes any order and fails any
+# different computation (measured: experiments/results/f32_equivalence.md, docs/model.md
+# "Equivalence tests run in float64").
 TRAIN_SCRIPT = textwrap.dedent("""
     import numpy as np, jax
     jax.config.update("jax_enable_x64", True)

@@ -60,7 +60,8 @@ def test_sweep_member_matches_single_run(batch):
     # In float64 (as the data-parallel test, tests/test_sharded.py): the vmapped and the single
     # program sum in different orders, which float32 amplifies through the gradients'
     # cancellations and Adam's normalised step into differences of a good part of the learning
-    # rate; float64 leaves ~1e-14, so 1e-9 passes any order and fails any other computation.
+    # rate; in float64 summation order stays far below 1e-9, so that passes any order and fails
+    # any other computation (docs/model.md, "Equivalence tests run in float64").
     hypers = [
         train.Hyper(lr_g=1e-3, pixel_weight=1.0),
         train.Hyper(lr_g=2e-4, lr_d1=5e-4, real_target=1.0, clip=0.05),
