@@ -17,11 +17,16 @@ import dataclasses
 import tempfile
 from pathlib import Path
 
-import jax
-import numpy as np
+from rgm_jax.distributed import split_cpu_into_devices
 
-from rgm_jax import data, eval_suite, evaluate, train, train_loop
-from rgm_jax.io_utils import write_json_atomic
+split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rgm_jax import data, eval_suite, evaluate, train, train_loop  # noqa: E402
+from rgm_jax.io_utils import write_json_atomic  # noqa: E402
+from rgm_jax.results import to_json  # noqa: E402
 
 VARIANTS = {  # name -> (model overrides, hyper overrides, ground truth)
     "small as configured (T=3, D1 + D2, rrt50)": ({}, {}, "rrt50"),
@@ -51,14 +56,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--per-family", type=int, default=12)
     ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--iterations", type=int, default=4000)
+    ap.add_argument("--split", default="val", choices=("val", "test"),
+                    help="the variants are choices: scored on val (default)")
+    ap.add_argument("--iterations", type=int, default=evaluate.EvalConfig.iterations)
     ap.add_argument("--out", default="experiments/results")
     a = ap.parse_args()
 
     run = dataclasses.replace(train_loop.RUN_PRESETS["small"], steps=a.steps,
                               eval_every=a.steps, save_every=a.steps, figure_every=a.steps)
-    sets = eval_suite.dataset_sets(a.data, a.per_family)
-    cat = lambda k: np.concatenate([s[k] for s in sets.values()])  # noqa: E731
+    sets = eval_suite.dataset_sets(a.data, a.per_family, a.split)
+    cat = lambda k: np.concatenate([getattr(s, k) for s in sets.values()])  # noqa: E731
     occ, start, goal, gt = cat("occ"), cat("start"), cat("goal"), cat("oracle")
     ecfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations)
     key = jax.random.key(0)
@@ -84,20 +91,19 @@ def main() -> None:
             met = evaluate.heuristic_metrics(h, occ_m, start, goal, gt, ecfg.threshold)
             hr = evaluate.planning_runs(occ, start, goal, h, opt, "hrrt_star", ecfg, k_plan)
             rows[name] = dict(
-                heuristic={k: float(np.mean(v)) for k, v in met.items()},
-                safe_and_connected=float(np.mean(met["safe"] & met["connected"])),
-                first_solution_speedup=evaluate.speedup(base["first_iter"], hr["first_iter"],
+                heuristic=met.mean(), safe_and_connected=met.mean().safe_and_connected,
+                first_solution_speedup=evaluate.speedup(base.first_iter, hr.first_iter,
                                                         key, ecfg.iterations),
-                near_optimal_speedup=evaluate.speedup(base["hit_1.05"], hr["hit_1.05"], key,
+                near_optimal_speedup=evaluate.speedup(base.near_optimal, hr.near_optimal, key,
                                                       ecfg.iterations),
                 samples_per_s=res["samples_per_s"])
-            print(name, rows[name]["heuristic"]["iou"], rows[name]["near_optimal_speedup"])
-    summ = eval_suite.json_safe(dict(steps=a.steps, problems=int(len(occ)), seeds=a.seeds,
-                                     iterations=a.iterations, variants=rows))
+            print(name, rows[name]["heuristic"].iou, rows[name]["near_optimal_speedup"])
+    summ = to_json(dict(steps=a.steps, problems=int(len(occ)), seeds=a.seeds, split=a.split,
+                        iterations=a.iterations, variants=rows))
     out = Path(a.out)
     write_json_atomic(out / "ablations.json", summ)
     md = [f"Each variant trained {a.steps} steps (batch {run.batch_size}, seed 0) and scored "
-          f"on {summ['problems']} test problems of every family ({a.seeds} seeds, "
+          f"on {summ['problems']} {a.split} problems of every family ({a.seeds} seeds, "
           f"{a.iterations} iterations). IoU against the rrt50 ground truth.", "",
           "| variant | IoU | safe | connected | safe and connected | first-solution speedup | "
           "within-5 % speedup |", "| --- | --- | --- | --- | --- | --- | --- |"]

@@ -16,11 +16,15 @@ import datetime
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
+from rgm_jax.distributed import split_cpu_into_devices
 
-from rgm_jax import bench, eval_suite, evaluate, stats
-from rgm_jax.io_utils import write_json_atomic, write_text_atomic
+split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rgm_jax import bench, eval_suite, evaluate, stats  # noqa: E402
+from rgm_jax.io_utils import write_json_atomic, write_text_atomic  # noqa: E402
 
 HERE = Path(__file__).parent
 
@@ -39,14 +43,14 @@ def main(argv=None) -> None:
     sets = eval_suite.dataset_sets(a.data, a.per_family, split="val")
     rows, t0 = {}, time.perf_counter()
     for i, (fam, s) in enumerate(sets.items()):
-        opt = evaluate.optimal_costs(s["occ"], s["start"], s["goal"])
-        r = evaluate.planning_runs(s["occ"], s["start"], s["goal"], None, opt, "rrt_star", cfg,
+        opt = evaluate.optimal_costs(s.occ, s.start, s.goal)
+        r = evaluate.planning_runs(s.occ, s.start, s.goal, None, opt, "rrt_star", cfg,
                                    jax.random.key(i))
         rows[fam] = dict(
-            maps=int(len(np.unique(evaluate.map_ids(s["occ"])))), problems=int(len(opt)),
-            runs=int(r["first_iter"].size),
-            first={str(b): stats.success(r["first_iter"], b) for b in budgets},
-            near_optimal={str(b): stats.success(r["hit_1.05"], b) for b in budgets})
+            maps=int(len(np.unique(evaluate.map_ids(s.occ)))), problems=int(len(opt)),
+            runs=int(r.first_iter.size),
+            first={str(b): stats.success(r.first_iter, b) for b in budgets},
+            near_optimal={str(b): stats.success(r.near_optimal, b) for b in budgets})
         print(fam, rows[fam]["near_optimal"], f"{time.perf_counter() - t0:.0f} s", flush=True)
     res = dict(date=datetime.date.today().isoformat(), split="val", data=str(a.data),
                seeds=a.seeds, iterations=a.iterations, budgets=budgets, families=rows,

@@ -18,21 +18,29 @@ import datetime
 import platform
 from pathlib import Path
 
-import jax
-import numpy as np
+from rgm_jax.distributed import split_cpu_into_devices
 
-from rgm_jax import checkpoint, eval_suite, evaluate, viz
-from rgm_jax.io_utils import write_json_atomic
+split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rgm_jax import checkpoint, eval_suite, evaluate, viz  # noqa: E402
+from rgm_jax.io_utils import write_json_atomic  # noqa: E402
+from rgm_jax.results import ProblemSet, to_json  # noqa: E402
 
 FAMILIES = ("bugtrap", "gaps", "forest", "maze")
-FIELDS = ("first_iter", "first_cost", "hit_1.01", "hit_1.05", "hit_1.1", "final_cost")
+# (name in four_maps.json, the runs' [S, B] array)
+FIELDS = (("first_iter", lambda r: r.first_iter), ("first_cost", lambda r: r.first_cost),
+          ("hit_1.01", lambda r: r.hit_at(1.01)), ("hit_1.05", lambda r: r.near_optimal),
+          ("hit_1.1", lambda r: r.hit_at(1.1)), ("final_cost", lambda r: r.final_cost))
 METHODS = ("rrt_star", "hrrt_star", "hrrt_star_oracle")
 
 
 def pick(sets: dict, fam: str) -> int:
     s = sets[fam]
-    opt = evaluate.optimal_costs(s["occ"], s["start"], s["goal"])
-    ok = np.flatnonzero(opt >= 0.5 * s["occ"].shape[-1])
+    opt = evaluate.optimal_costs(s.occ, s.start, s.goal)
+    ok = np.flatnonzero(opt >= 0.5 * s.occ.shape[-1])
     return int(ok[0]) if len(ok) else int(np.argmax(opt))
 
 
@@ -56,36 +64,38 @@ def main() -> None:
     state, meta = checkpoint.load(a.checkpoint)
     sets = eval_suite.dataset_sets(a.data, 16)
     chosen = {f: pick(sets, f) for f in FAMILIES}
-    take = lambda k, f: sets[f][k][chosen[f]][None]  # noqa: E731
-    occ = np.concatenate([take("occ", f) for f in FAMILIES])
-    start = np.concatenate([take("start", f) for f in FAMILIES])
-    goal = np.concatenate([take("goal", f) for f in FAMILIES])
-    oracle = np.concatenate([take("oracle", f) for f in FAMILIES])
+    take = lambda k, f: getattr(sets[f], k)[chosen[f]][None]  # noqa: E731
+    ps = ProblemSet(**{k: np.concatenate([take(k, f) for f in FAMILIES])
+                       for k in ("occ", "start", "goal", "oracle")})
+    occ, start, goal, oracle = ps.occ, ps.start, ps.goal, ps.oracle
     cfg = evaluate.EvalConfig(seeds=a.runs, iterations=a.iterations, seed=a.seed,
                               ompl_problems=0)
-    res = evaluate.evaluate_problems(state, occ, start, goal, jax.random.key(a.seed),
-                                     oracle_BxSxS=oracle, cfg=cfg, methods=METHODS,
-                                     disk_radius=checkpoint.disk_radius(meta))
+    res = evaluate.evaluate_problems(state, ps, jax.random.key(a.seed), cfg=cfg,
+                                     methods=METHODS, disk_radius=checkpoint.disk_radius(meta))
+    scores = to_json(res.scores)
     rows = {}
     for b, fam in enumerate(FAMILIES):
         rows[fam] = dict(
             problem=dict(index=chosen[fam], start=start[b].tolist(), goal=goal[b].tolist(),
-                         optimal_cost=float(res["opt_cost"][b]),
-                         seen=sets[fam]["group"] == "seen"),
-            heuristic={k: float(v[b]) for k, v in res["metrics"].items()},
-            methods={m: {f: stats(res["runs"][m][f][:, b]) for f in FIELDS} for m in METHODS},
+                         optimal_cost=float(res.opt_cost[b]),
+                         seen=sets[fam].group == "seen"),
+            heuristic={k: v[b] for k, v in scores.items()},
+            methods={m: {f: stats(get(res.runs[m])[:, b]) for f, get in FIELDS}
+                     for m in METHODS},
         )
     out = Path(a.out)
     summ = dict(date=datetime.datetime.now().isoformat(timespec="seconds"),
                 machine=f"{platform.machine()} CPU, {jax.device_count()} device(s)",
                 checkpoint=dict(path=a.checkpoint, step=meta["step"]), runs=a.runs,
                 iterations=a.iterations, heuristic_prob=cfg.heuristic_prob, problems=rows)
-    summ = eval_suite.json_safe(summ)
+    summ = to_json(summ)
     write_json_atomic(out / "four_maps.json", summ)
     (out / "four_maps.md").write_text(markdown(summ))
-    viz.save_four_maps(out / "four_maps.png", occ, start, goal, res["heuristic"], oracle,
+    viz.save_four_maps(out / "four_maps.png", occ, start, goal, res.heuristic, oracle,
                        FAMILIES)
-    viz.save_box_plots(out / "four_maps_box.png", res["runs"], FAMILIES, METHODS,
+    viz.save_box_plots(out / "four_maps_box.png",
+                       {m: {"first_iter": r.first_iter, "hit_1.05": r.near_optimal}
+                        for m, r in res.runs.items()}, FAMILIES, METHODS,
                        ("first_iter", "hit_1.05"), a.iterations)
     print(markdown(summ))
 

@@ -17,11 +17,16 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-import jax
-import numpy as np
+from rgm_jax.distributed import split_cpu_into_devices
 
-from rgm_jax import checkpoint, eval_suite, evaluate, ground_truth
-from rgm_jax.io_utils import write_json_atomic
+split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rgm_jax import checkpoint, eval_suite, evaluate, ground_truth  # noqa: E402
+from rgm_jax.io_utils import write_json_atomic  # noqa: E402
+from rgm_jax.results import ProblemSet, to_json  # noqa: E402
 
 
 def main() -> None:
@@ -30,7 +35,9 @@ def main() -> None:
     ap.add_argument("--data", required=True)
     ap.add_argument("--per-family", type=int, default=12)
     ap.add_argument("--seeds", type=int, default=8)
-    ap.add_argument("--iterations", type=int, default=4000)
+    ap.add_argument("--split", default="val", choices=("val", "test"),
+                    help="a choice: made on val (default)")
+    ap.add_argument("--iterations", type=int, default=evaluate.EvalConfig.iterations)
     ap.add_argument("--probs", default="0.2,0.4,0.6,0.8,0.95")
     ap.add_argument("--masked", default="0.6,0.95", help="heuristic_prob values also run with "
                     "the heuristic masked to free cells ('' for none)")
@@ -38,15 +45,16 @@ def main() -> None:
     a = ap.parse_args()
 
     state, meta = checkpoint.load(a.checkpoint)
-    sets = eval_suite.dataset_sets(a.data, a.per_family)
-    cat = lambda k: np.concatenate([s[k] for s in sets.values()])  # noqa: E731
+    sets = eval_suite.dataset_sets(a.data, a.per_family, a.split)
+    cat = lambda k: np.concatenate([getattr(s, k) for s in sets.values()])  # noqa: E731
     occ, start, goal = cat("occ"), cat("start"), cat("goal")
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0)
     key = jax.random.key(0)
     # The model's heuristic once (the sweep changes only the planner), and the optimum.
-    res = evaluate.evaluate_problems(state, occ, start, goal, key, cfg=cfg, methods=("rrt_star",),
+    res = evaluate.evaluate_problems(state, ProblemSet(occ=occ, start=start, goal=goal), key,
+                                     cfg=cfg, methods=("rrt_star",),
                                      disk_radius=checkpoint.disk_radius(meta))
-    base, h, opt = res["runs"]["rrt_star"], res["heuristic"], res["opt_cost"]
+    base, h, opt = res.runs["rrt_star"], res.heuristic, res.opt_cost
     k_plan = jax.random.split(key)[1]  # the key evaluate_problems planned RRT* with
     free = ~(ground_truth.to_model_res(occ, h.shape[-1]) > 0.5)
     runs = [(f"{float(x):g}", float(x), h) for x in a.probs.split(",")]
@@ -56,20 +64,20 @@ def main() -> None:
         r = evaluate.planning_runs(occ, start, goal, hh, opt, "hrrt_star",
                                    dataclasses.replace(cfg, heuristic_prob=p), k_plan)
         rows[name] = dict(
-            first_solution_speedup=evaluate.speedup(base["first_iter"], r["first_iter"], key,
-                                                    cfg.iterations, map_id_B=res["map_id"]),
-            near_optimal_speedup=evaluate.speedup(base["hit_1.05"], r["hit_1.05"], key,
-                                                  cfg.iterations, map_id_B=res["map_id"]),
-            within_5pct=float(np.isfinite(r["hit_1.05"]).mean()),
+            first_solution_speedup=evaluate.speedup(base.first_iter, r.first_iter, key,
+                                                    cfg.iterations, map_id_B=res.map_id),
+            near_optimal_speedup=evaluate.speedup(base.near_optimal, r.near_optimal, key,
+                                                  cfg.iterations, map_id_B=res.map_id),
+            within_5pct=float(np.isfinite(r.near_optimal).mean()),
         )
         print(name, rows[name])
-    summ = eval_suite.json_safe(dict(problems=int(len(occ)), seeds=a.seeds,
-                                     iterations=a.iterations, checkpoint_step=meta["step"],
-                                     rrt_star_within_5pct=float(np.isfinite(base["hit_1.05"])
-                                                                .mean()), sweep=rows))
+    summ = to_json(dict(problems=int(len(occ)), seeds=a.seeds, split=a.split,
+                        iterations=a.iterations, checkpoint_step=meta["step"],
+                        rrt_star_within_5pct=float(np.isfinite(base.near_optimal).mean()),
+                        sweep=rows))
     out = Path(a.out)
     write_json_atomic(out / "heuristic_prob.json", summ)
-    md = [f"{summ['problems']} problems (every family), {a.seeds} seeds, {a.iterations} "
+    md = [f"{summ['problems']} {a.split} problems (every family), {a.seeds} seeds, {a.iterations} "
           f"iterations. RRT* reached 5 % of the optimum in "
           f"{summ['rrt_star_within_5pct']:.0%} of its runs.", "",
           "| heuristic_prob | first-solution speedup | within-5 % speedup | runs within 5 % |",

@@ -1,8 +1,9 @@
 """Which losses train the `small` model in the time a CPU gives it: the paper's against the options.
 
 Each variant trains the small preset from the same seed on the same batches for ``--steps``
-steps and is scored every ``--eval-every`` steps on the same held-out problems (the test split
-of the training families): IoU of h_T > 0.5 with the ground truth, pixel BCE, and the share of
+steps and is scored every ``--eval-every`` steps on the same held-out problems of the training
+families (the training monitor's: the validation split, or the test split of a dataset without
+one, small_v1): IoU of h_T > 0.5 with the ground truth, pixel BCE, and the share of
 the heuristic on obstacles. The floor to beat is the IoU of "every free cell" with the ground
 truth. Writes experiments/results/loss_choice.{json,md}.
 
@@ -53,9 +54,11 @@ def main() -> None:
     run = dataclasses.replace(train_loop.RUN_PRESETS["small"], steps=a.steps,
                               eval_every=a.eval_every, save_every=a.steps,
                               figure_every=a.steps)
-    fams = tuple(json.loads((Path(a.data) / "manifest.json").read_text())["config"]["split"][
-        "train"])
-    floor = all_free_iou(data.load(a.data, "test", families=fams), run.eval_problems)
+    man = json.loads((Path(a.data) / "manifest.json").read_text())
+    fams = tuple(man["config"]["split"]["train"])
+    # what the training monitor scores on
+    held_out = "val" if any(s["split"] == "val" for s in man["shards"]) else "test"
+    floor = all_free_iou(data.load(a.data, held_out, families=fams), run.eval_problems)
     rows = {}
     for name, (sat, over) in VARIANTS.items():
         model = dataclasses.replace(base, saturating=sat)

@@ -20,20 +20,27 @@ SECTIONS = [
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
-    ("The paper's four-map experiment", "python experiments/four_maps.py --data data/small",
+    ("The paper's four-map experiment",
+     "python experiments/four_maps.py --data data/small_v1 --iterations 4000",
      "four_maps.md", ["four_maps.png", "four_maps_box.png"],
      "120 runs per method on one problem from each of four families."),
-    ("How often to sample the heuristic", "python experiments/heuristic_prob.py --data "
-     "data/small", "heuristic_prob.md", [],
-     "HRRT* with the model's heuristic at several heuristic_prob (1 - the paper's P_h)."),
+    ("How often to sample the heuristic, chosen on validation",
+     "python experiments/heuristic_prob.py --data data/small_v2_rrt50 --split val",
+     "heuristic_prob.md", [],
+     "HRRT* with the model's heuristic at several heuristic_prob (1 - the paper's P_h), on "
+     "the validation split: the evaluation's heuristic_prob is chosen here."),
     ("Ablations at a short budget",
-     "python experiments/ablations.py --data data/small --steps 400 --per-family 8",
+     "python experiments/ablations.py --data data/small_v1 --split test --iterations 4000 "
+     "--steps 400 --per-family 8",
      "ablations.md", [],
      "T = 1, one discriminator, corridor ground truth, each against the configured model. With "
      "T = 1 the paper's step weights (i - 1)^2 / T^2 are all 0, so that model has no "
-     "adversarial term at all."),
-    ("Which losses train `small`", "python experiments/loss_choice.py --data data/small",
-     "loss_choice.md", [], "The paper's losses against the options, same seed and batches."),
+     "adversarial term at all. Made before the dataset had a validation split, on small_v1's "
+     "test problems: the choices it informs are to be made again on validation."),
+    ("Which losses train `small`", "python experiments/loss_choice.py --data data/small_v1",
+     "loss_choice.md", [], "The paper's losses against the options, same seed and batches. "
+     "Made before the dataset had a validation split (scored on small_v1's test split); a "
+     "rerun on a dataset with one scores on validation."),
     ("The planning budget, chosen on validation",
      "python experiments/budget.py --data data/small_v2_corridor", "budget.md", [],
      "RRT*'s success at a first path and at 5 % of the optimum against the budget, on the "

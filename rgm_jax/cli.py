@@ -262,15 +262,19 @@ def cmd_export(a: argparse.Namespace) -> int:
 
 
 def cmd_eval(a: argparse.Namespace) -> int:
+    import time
+
     import jax
 
     from rgm_jax import checkpoint, eval_suite, evaluate
-    from rgm_jax.io_utils import write_json_atomic
+    from rgm_jax.io_utils import write_json_atomic, write_text_atomic
+    from rgm_jax.results import to_json
 
+    t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
                               heuristic_prob=a.heuristic_prob, ompl_problems=a.ompl_problems)
-    sets = eval_suite.dataset_sets(a.data, a.per_family) if a.data else {}
+    sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
         gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
         if a.data:
@@ -287,20 +291,24 @@ def cmd_eval(a: argparse.Namespace) -> int:
     radius = checkpoint.disk_radius(meta)
     summ, raw = eval_suite.run(state, sets, cfg, disk_radius=radius,
                                progress=not a.no_progress)
-    summ["checkpoint"] = dict(path=str(a.checkpoint), step=meta["step"],
-                              model=meta["model"]["name"])
+    from rgm_jax.bench import machine_info
+
+    summ = summ.replace(checkpoint=dict(path=str(a.checkpoint), step=meta["step"],
+                                        model=meta["model"]["name"]),
+                        machine=machine_info(), wall_s=time.perf_counter() - t0)
     out = Path(a.out)
-    write_json_atomic(out / "eval.json", summ)
-    (out / "eval.md").write_text(eval_suite.markdown(summ))
+    write_json_atomic(out / "eval.json", to_json(summ))
+    write_text_atomic(out / "eval.md", eval_suite.markdown(summ))
     from rgm_jax import viz
 
     viz.save_speedup_boxes(out / "eval_speedups.png",
                            eval_suite.per_problem_speedups(raw, cfg.iterations),
                            title=f"{meta['model']['name']} step {meta['step']}: HRRT* vs RRT*")
-    for g, r in summ["groups"].items():
-        fs, ns = r["first_solution_speedup"], r["near_optimal_speedup"]
-        print(f"{g}: HRRT* / RRT* iterations, first solution x{fs['median']}, within 5 % "
-              f"x{ns['median']}; safe and connected {r['heuristic']['safe_and_connected']:.2f}")
+    for g, r in summ.groups.items():
+        print(f"{g}: HRRT* / RRT* iterations, first solution "
+              f"x{eval_suite.fmt_speedup(r.first_solution_speedup)}, within 5 % "
+              f"x{eval_suite.fmt_speedup(r.near_optimal_speedup)}; safe and connected "
+              f"{r.heuristic.safe_and_connected:.2f}")
     print(f"wrote {out}/eval.json, eval.md and eval_speedups.png")
     return 0
 
@@ -391,7 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="heuristic quality and HRRT* vs RRT* on test problems")
     ev.add_argument("--checkpoint", "--run", dest="checkpoint", required=True,
                     help="a run or checkpoint directory")
-    ev.add_argument("--data", help="dataset directory: its test split, every family")
+    ev.add_argument("--data", help="dataset directory: every family of one split")
+    ev.add_argument("--split", default="test", choices=("test", "val"),
+                    help="which split of --data (choices are made on val; default test)")
     ev.add_argument("--mpd", help="directory of MPD .npz files (their test split)")
     ev.add_argument("--maps", help="any folder of maps (.npy, .png, .map) with problems.json: "
                                    "[{\"map\", \"start\": [x, y], \"goal\": [x, y]}, ...]")

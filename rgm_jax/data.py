@@ -149,10 +149,15 @@ def layout_attempts(cfg: DatasetConfig, max_attempts: int = 100) -> dict[tuple[s
     return out
 
 
+BUILD_ORDER = ("test", "val", "train")  # the small evaluation splits first: usable sooner
+
+
 def shard_plan(cfg: DatasetConfig) -> list[tuple[str, SplitSpec, range]]:
-    """(shard name, part, map indices) for every shard, in build order."""
+    """(shard name, part, map indices) for every shard, in build order: split by split in
+    ``BUILD_ORDER`` (a split can be loaded once its own shards are built), parts in config
+    order within a split. A shard's content does not depend on the order."""
     out = []
-    for part in cfg.parts:
+    for part in sorted(cfg.parts, key=lambda p: BUILD_ORDER.index(p.split)):
         per = max(1, cfg.problems_per_shard // part.pairs)
         for k, m0 in enumerate(range(0, part.maps, per)):
             out.append(
@@ -282,6 +287,9 @@ def _write_manifest(path: Path, cfg: DatasetConfig, shards: list[dict], complete
     man = dict(
         format=FORMAT_VERSION,
         complete=complete,
+        # every shard the build makes, so that a split can be read before the others are done
+        plan=[dict(file=f"{name}.npz", split=p.split, family=p.family)
+              for name, p, _ in shard_plan(cfg)],
         config=cfg.to_json(),
         counts=counts,
         ground_truth=cfg.gt.method,
@@ -307,7 +315,15 @@ def load(root: str | os.PathLike, split: str = "train", families=None) -> dict:
         raise FileNotFoundError(f"{mpath}: no dataset manifest (build one with rgm-jax data build)")
     man = json.loads(mpath.read_text())
     if not man.get("complete"):
-        raise ValueError(f"{mpath}: the build did not finish; run the same build command again")
+        # an unfinished build: the splits it has finished can be read (the plan, which older
+        # manifests lack, lists every shard the build makes)
+        plan = man.get("plan")
+        want = None if plan is None else {
+            p["file"] for p in plan
+            if p["split"] == split and (families is None or p["family"] in families)}
+        if want is None or not want <= {s["file"] for s in man["shards"]}:
+            raise ValueError(f"{mpath}: the build did not finish the {split!r} split; run the "
+                             "same build command again")
     parts: dict[str, list] = {}
     for s in man["shards"]:
         if s["split"] != split or (families is not None and s["family"] not in families):

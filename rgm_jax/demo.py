@@ -22,7 +22,8 @@ import jax
 import numpy as np
 
 from rgm_jax import data, eval_suite, evaluate, maps
-from rgm_jax.io_utils import write_json_atomic
+from rgm_jax.io_utils import write_json_atomic, write_text_atomic
+from rgm_jax.results import SetResult, to_json
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "small"
 METHODS = ("rrt_star", "hrrt_star", "hrrt_star_oracle")
@@ -86,7 +87,6 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
              progress: bool = True) -> dict:
     """Run the demo into ``out`` (created; its data and run folders are reused by a rerun).
     Returns the summary written to ``out/summary.json``."""
-    from tqdm import tqdm
 
     from rgm_jax import checkpoint as ckpt
     from rgm_jax import viz
@@ -116,56 +116,31 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     radius = ckpt.disk_radius(meta)
 
     sets = {f: s for f, s in eval_suite.dataset_sets(data_dir, cfg.per_family).items()
-            if s["group"] == "unseen"}
+            if s.group == "unseen"}
     fams = list(sets)
-    cat = lambda k: np.concatenate([sets[f][k] for f in fams])  # noqa: E731
-    occ, start, goal, oracle = cat("occ"), cat("start"), cat("goal"), cat("oracle")
-    B = len(occ)
-    fam_of = np.concatenate([[f] * len(sets[f]["occ"]) for f in fams])
     ecfg = evaluate.EvalConfig(seeds=cfg.seeds, iterations=cfg.iterations, seed=cfg.seed,
                                ompl_problems=0)
 
     t0 = time.perf_counter()
-    key = jax.random.key(cfg.seed)
-    bar = tqdm(total=len(METHODS) + 2, desc="demo: heuristics and planning",
-               disable=not progress)
-    res = evaluate.evaluate_problems(state, occ, start, goal, key, oracle_BxSxS=oracle,
-                                     disk_radius=radius, cfg=ecfg, methods=())
-    bar.update(2)
-    k_plan = jax.random.split(key)[1]
-    heur = {"hrrt_star": res["heuristic"], "hrrt_star_oracle": oracle, "rrt_star": None}
-    runs = {}
-    for m in METHODS:
-        bar.set_postfix_str(LABELS[m])
-        alg = evaluate.METHODS[m][0]
-        runs[m] = evaluate.planning_runs(occ, start, goal, heur[m], res["opt_cost"], alg, ecfg,
-                                         k_plan)
-        bar.update(1)
-    bar.close()
+    summ, raw = eval_suite.run(state, sets, ecfg, disk_radius=radius, methods=METHODS,
+                               progress=progress)
     times["plan_s"] = time.perf_counter() - t0
-    res["runs"] = runs
 
     t0 = time.perf_counter()
-    summ = evaluate.summarise(res, jax.random.fold_in(key, 1), ecfg)
-    per_family = {}
-    for f in fams:
-        sel = fam_of == f
-        sub = dict(metrics={k: v[sel] for k, v in res["metrics"].items()},
-                   opt_cost=res["opt_cost"][sel], map_id=res["map_id"][sel],
-                   runs={m: {k: v[:, sel] for k, v in r.items()} for m, r in runs.items()})
-        per_family[f] = evaluate.summarise(sub, jax.random.fold_in(key, 2), ecfg)
+    res = SetResult.concat([raw[f] for f in fams])
+    cat = lambda k: np.concatenate([getattr(sets[f], k) for f in fams])  # noqa: E731
+    occ, start, goal, oracle = cat("occ"), cat("start"), cat("goal"), cat("oracle")
+    fam_of = np.concatenate([[f] * len(sets[f]) for f in fams])
     figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz)
     times["figures_s"] = time.perf_counter() - t0
-    summary = eval_suite.json_safe(dict(
+    summary = to_json(dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"),
         machine=f"{platform.machine()} {jax.default_backend()}, {jax.device_count()} device(s)",
-        model=source, step=meta["step"], families=fams, problems=B,
+        model=source, step=meta["step"], families=fams, problems=len(res),
         config=dataclasses.asdict(cfg) | dict(heuristic_prob=ecfg.heuristic_prob),
-        all=summ, per_family=per_family, times=times, figures=figures))
+        all=summ.groups["unseen"], per_family=summ.families, times=times, figures=figures))
     write_json_atomic(out / "summary.json", summary)
-    tmp = out / ".report.md.tmp"
-    tmp.write_text(report(summary))
-    tmp.replace(out / "report.md")  # a killed demo leaves the old report or the new one
+    write_text_atomic(out / "report.md", report(summary))  # the old report or the new one
     return summary
 
 
@@ -177,24 +152,24 @@ def _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz) -> list
     for m in ("rrt_star", "hrrt_star"):
         pc = evaluate.planner_config(m, evaluate.EvalConfig(iterations=cfg.tree_iterations))
         pc = pc.replace(keep_tree=True, max_path=None, record_every=cfg.tree_iterations)
-        h = res["heuristic"][idx] if pc.uses_heuristic else None
+        h = res.heuristic[idx] if pc.uses_heuristic else None
         trees[m] = jax.device_get(plan_batch(occ[idx], start[idx], goal[idx], h,
                                              jax.random.split(jax.random.key(cfg.seed + 7),
                                                               len(idx)), pc))
     viz.save_demo_trees(out / "trees.png", occ[idx], start[idx], goal[idx],
-                        res["heuristic"][idx], trees, [f"{fam_of[b]} #{b}" for b in idx],
+                        res.heuristic[idx], trees, [f"{fam_of[b]} #{b}" for b in idx],
                         [LABELS[m] for m in trees], cfg.tree_iterations)
     viz.save_convergence(out / "convergence.png",
-                         {LABELS[m]: r["cost_curve"] / res["opt_cost"][None, :, None]
-                          for m, r in res["runs"].items()},
+                         {LABELS[m]: r.cost_curve / res.opt_cost[None, :, None]
+                          for m, r in res.runs.items()},
                          cfg.iterations)
-    panels = {title: {LABELS[m]: {f: r[k][:, fam_of == f].ravel() for f in fams}
-                      for m, r in res["runs"].items()}
-              for title, k in (("first solution", "first_iter"),
-                               ("within 5 % of the optimum", "hit_1.05"))}
+    panels = {title: {LABELS[m]: {f: k(r)[:, fam_of == f].ravel() for f in fams}
+                      for m, r in res.runs.items()}
+              for title, k in (("first solution", lambda r: r.first_iter),
+                               ("within 5 % of the optimum", lambda r: r.near_optimal))}
     viz.save_iteration_boxes(out / "boxes.png", panels, cfg.iterations)
     viz.save_four_maps(out / "heuristics.png", occ[idx], start[idx], goal[idx],
-                       res["heuristic"][idx], oracle[idx], [f"{fam_of[b]} #{b}" for b in idx])
+                       res.heuristic[idx], oracle[idx], [f"{fam_of[b]} #{b}" for b in idx])
     return ["heuristics.png", "trees.png", "convergence.png", "boxes.png"]
 
 
@@ -249,6 +224,14 @@ def report(s: dict) -> str:
     }
     for f in s["figures"]:
         lines += ["", f"![{f}]({f})", "", captions[f]]
+    tm = a.get("timing")
+    if tm:
+        lines += ["", f"The model takes {tm['inference_batch1_s'] * 1e3:.1f} ms a problem one at "
+                  f"a time ({tm['inference_batched_s'] * 1e3:.1f} ms batched); against the "
+                  "planner time it saves, HRRT* comes out "
+                  f"{tm['net_saved_first_s'] * 1e3:+.1f} ms a problem to a first path and "
+                  f"{tm['net_saved_near_optimal_s'] * 1e3:+.1f} ms to within 5 % (means; > 0 "
+                  "is a gain; docs/evaluation.md)."]
     t = s["times"]
     lines += ["", f"Time: data {t['data_s']:.0f} s, model {t['model_s']:.0f} s, heuristics "
               f"and planning {t['plan_s']:.0f} s, figures {t['figures_s']:.0f} s. The full "

@@ -9,20 +9,22 @@ oracle is the near-optimal corridor (eps 0.05) since they carry no rrt50 ground 
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import math
 from pathlib import Path
 
 import jax
 import numpy as np
 
 from rgm_jax import data, evaluate, ground_truth, mapio, problems, stats
+from rgm_jax.results import EvalSummary, ProblemSet, SetResult, to_json
 
 
-def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, dict]:
-    """family -> {occ [B, H, W] (planning resolution), start, goal [B, 2], oracle [B, s, s],
-    group}: ``per_family`` problems of each family from ``split`` (the final evaluation reads
-    "test"; choices are made on "val"), spread over its maps (the first problem of every map,
+def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, ProblemSet]:
+    """family -> its ``ProblemSet`` (maps at the planning resolution, the dataset's ground
+    truth as the oracle, group "seen" or "unseen"): ``per_family`` problems of each family
+    from ``split`` (the final evaluation reads "test"; choices are made on "val"), spread
+    over its maps (the first problem of every map,
     then the second, ...), so a small set still sees many maps."""
     man = json.loads((Path(data_dir) / "manifest.json").read_text())
     seen = set(man["config"]["split"]["train"])
@@ -38,10 +40,12 @@ def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, di
         map_id = np.concatenate([i + o for i, o in zip(ids, offsets, strict=True)])
         idx = spread_over_maps(map_id, per_family)
         occ = np.concatenate(maps_)[map_id[idx]]
-        out[fam] = dict(occ=occ, start=d["start"][idx].astype(np.float64),
-                        goal=d["goal"][idx].astype(np.float64),
-                        oracle=d["heuristic"][idx].astype(np.float32) / 255,
-                        group="seen" if fam in seen else "unseen")
+        out[fam] = ProblemSet(occ=occ, start=d["start"][idx].astype(np.float64),
+                              goal=d["goal"][idx].astype(np.float64),
+                              oracle=d["heuristic"][idx].astype(np.float32) / 255,
+                              group="seen" if fam in seen else "unseen",
+                              source=f"{data_dir} ({man['config']['name']}, "
+                                     f"{man['ground_truth']}), {split} split")
     return out
 
 
@@ -62,8 +66,8 @@ def spread_over_maps(map_id_P: np.ndarray, n: int) -> np.ndarray:
 
 
 def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64,
-             gt: ground_truth.GroundTruthConfig | None = None) -> dict[str, dict]:
-    """``mpd/<name>`` -> the same fields, from the test split of every MPD file in
+             gt: ground_truth.GroundTruthConfig | None = None) -> dict[str, ProblemSet]:
+    """``mpd/<name>`` -> a ``ProblemSet`` (group "mpd") from the test split of every MPD file in
     ``mpd_dir``: a random sample of ``per_family`` maps with no layout twice (MPD files repeat
     layouts), starts drawn as Neural A* draws them (``problems.mpd_problems``). The oracle is
     built as for the dataset groups, by ``gt`` (pass the dataset's ground-truth config;
@@ -89,13 +93,14 @@ def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64,
         occ = occ.repeat(k, axis=1).repeat(k, axis=2)
         s, g = s * k, g * k
         mask, _ = ground_truth.compute(occ, s, g, k_gt, gt)
-        out[f"mpd/{f.stem}"] = dict(occ=occ, start=s, goal=g, group="mpd",
-                                    oracle=ground_truth.to_model_res(mask, model_size))
+        out[f"mpd/{f.stem}"] = ProblemSet(occ=occ, start=s, goal=g, group="mpd",
+                                          oracle=ground_truth.to_model_res(mask, model_size),
+                                          source=f"{f} (oracle {gt.method}), test split")
     return out
 
 
-def folder_sets(maps_dir, model_size: int, eps: float = 0.1) -> dict[str, dict]:
-    """The same fields from any folder of maps: ``maps_dir/problems.json`` lists problems
+def folder_sets(maps_dir, model_size: int, eps: float = 0.1) -> dict[str, ProblemSet]:
+    """``ProblemSet``s from any folder of maps: ``maps_dir/problems.json`` lists problems
     ``{"map": "name.npy" | ".png" | ".map", "start": [x, y], "goal": [x, y]}`` (an
     ``"optimal_cost"`` may be given; otherwise the exact optimum is computed). One set per map
     size (a set is one batch), all in the group named after the folder; the oracle is the
@@ -149,90 +154,54 @@ def folder_sets(maps_dir, model_size: int, eps: float = 0.1) -> dict[str, dict]:
             method="corridor", eps=eps))
         oracle = ground_truth.to_model_res(mask, model_size)
         name = root.name if len(sizes) == 1 else f"{root.name} {shape[0]}x{shape[1]}"
-        out[name] = dict(occ=occ, start=st, goal=gl, oracle=oracle, opt_cost=opt,
-                         group=root.name)
+        out[name] = ProblemSet(occ=occ, start=st, goal=gl, oracle=oracle, opt_cost=opt,
+                               group=root.name, source=f"{pj} (oracle corridor {eps})")
     return out
 
 
-def _concat(results: list[dict]) -> dict:
-    """Problems of several families as one set (runs concatenated along the problem axis)."""
-    cat = lambda xs, ax: np.concatenate(xs, axis=ax)  # noqa: E731
-    map_off = np.cumsum([0] + [int(r["map_id"].max()) + 1 for r in results[:-1]])
-    out = dict(opt_cost=cat([r["opt_cost"] for r in results], 0),
-               map_id=cat([r["map_id"] + o for r, o in zip(results, map_off, strict=True)], 0),
-               metrics={k: cat([r["metrics"][k] for r in results], 0)
-                        for k in results[0]["metrics"]},
-               runs={m: {k: cat([r["runs"][m][k] for r in results], 1)
-                         for k in results[0]["runs"][m]} for m in results[0]["runs"]})
-    if all("ompl" in r for r in results):
-        out["ompl"] = {k: cat([r["ompl"][k] for r in results], 1) for k in results[0]["ompl"]}
-        offsets = np.cumsum([0] + [len(r["opt_cost"]) for r in results[:-1]])
-        out["ompl_problems"] = cat([r["ompl_problems"] + o for r, o in zip(results, offsets,
-                                                                          strict=True)], 0)
-    if all("oracle_metrics" in r for r in results):
-        out["oracle_metrics"] = {k: cat([r["oracle_metrics"][k] for r in results], 0)
-                                 for k in results[0]["oracle_metrics"]}
-    return out
-
-
-def run(state, sets: dict[str, dict], cfg: evaluate.EvalConfig, *, disk_radius: float,
-        progress: bool = True) -> tuple[dict, dict]:
-    """Evaluate every set; returns (summary for eval.json, raw per-family results)."""
+def run(state, sets: dict[str, ProblemSet], cfg: evaluate.EvalConfig, *, disk_radius: float,
+        methods=tuple(evaluate.METHODS), progress: bool = True
+        ) -> tuple[EvalSummary, dict[str, SetResult]]:
+    """Evaluate every set and summarise each set (a family) and each group (its sets' problems
+    together); returns the summary (``to_json`` of it is eval.json) and the per-set results."""
     from tqdm import tqdm
 
     key = jax.random.key(cfg.seed)
     raw = {}
     for i, (name, s) in enumerate(tqdm(sets.items(), desc="eval", disable=not progress)):
-        raw[name] = evaluate.evaluate_problems(state, s["occ"], s["start"], s["goal"],
-                                               jax.random.fold_in(key, i),
-                                               oracle_BxSxS=s["oracle"],
-                                               opt_cost_B=s.get("opt_cost"),
-                                               disk_radius=disk_radius, cfg=cfg)
+        raw[name] = evaluate.evaluate_problems(state, s, jax.random.fold_in(key, i),
+                                               disk_radius=disk_radius, cfg=cfg,
+                                               methods=methods)
     k_sum = jax.random.fold_in(key, 1 << 20)
-    families = {n: evaluate.summarise(r, k_sum, cfg) | {"group": sets[n]["group"]}
-                for n, r in raw.items()}
+    families = {n: evaluate.summarise(r, k_sum, cfg, group=sets[n].group).replace(
+        source=sets[n].source) for n, r in raw.items()}
     groups = {}
-    for g in dict.fromkeys(s["group"] for s in sets.values()):
-        members = [raw[n] for n in raw if sets[n]["group"] == g]
-        if members:
-            summ = evaluate.summarise(_concat(members), k_sum, cfg)
-            hr = summ["methods"].get("hrrt_star", {})
-            groups[g] = dict(first_solution_speedup=hr.get("first_solution_speedup"),
-                             near_optimal_speedup=hr.get("near_optimal_speedup"), **summ)
-            # (``summ`` carries informed_near_optimal_speedup and maps / problems / runs)
-    return json_safe(dict(config=cfg.__dict__, groups=groups, families=families)), raw
+    for g in dict.fromkeys(s.group for s in sets.values()):
+        members = [raw[n] for n in raw if sets[n].group == g]
+        groups[g] = evaluate.summarise(SetResult.concat(members), k_sum, cfg, group=g)
+    return EvalSummary(config=cfg, groups=groups, families=families), raw
 
 
-def per_problem_speedups(raw: dict, budget: int,
+def per_problem_speedups(raw: dict[str, SetResult], budget: int,
                          methods=("hrrt_star", "hrrt_star_oracle")) -> dict:
     """set -> {"<method> first" | "<method> 5%": per-problem speedups [B]} (ratios of
     restricted means, ``stats.ratios``) for box plots."""
     out = {}
     for name, r in raw.items():
-        base = r["runs"]["rrt_star"]
+        base = r.runs["rrt_star"]
         out[name] = {}
         for m in methods:
-            if m in r["runs"]:
-                for f, label in (("first_iter", "first"), ("hit_1.05", "5%")):
-                    out[name][f"{m} {label}"] = stats.ratios(base[f], r["runs"][m][f], budget)
+            if m in r.runs:
+                new = r.runs[m]
+                out[name][f"{m} first"] = stats.ratios(base.first_iter, new.first_iter, budget)
+                out[name][f"{m} 5%"] = stats.ratios(base.near_optimal, new.near_optimal, budget)
     return out
 
 
-def json_safe(x):
-    """JSON has no inf: +-inf -> "inf" / "-inf" (a speedup of "inf": only the new method got
-    there), nan -> None; numpy scalars -> Python, tuples -> lists."""
-    if isinstance(x, dict):
-        return {str(k): json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [json_safe(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    return x
-
-
 def fmt_speedup(sp) -> str:
+    """"median [low, high]" of a ``stats.Speedup`` or its JSON; "n/a" without one."""
+    if dataclasses.is_dataclass(sp):
+        sp = to_json(sp)
     if not sp or sp.get("median") is None:
         return "n/a"
     lo, hi = sp["ci95"]
@@ -244,8 +213,11 @@ def _f(v, fmt="{:.2f}") -> str:
     return "n/a" if v is None else v if isinstance(v, str) else fmt.format(v)
 
 
-def markdown(summ: dict) -> str:
-    """Tables of an eval summary: per group, then per family, then the OMPL check."""
+def markdown(summ) -> str:
+    """Tables of an eval summary (an ``EvalSummary`` or eval.json's content): per group, then
+    per family, then time, then the OMPL check."""
+    if dataclasses.is_dataclass(summ):
+        summ = to_json(summ)
     cfg = summ["config"]
     lines = [f"Seeds {cfg['seeds']} per problem and method, a budget of {cfg['iterations']} "
              f"iterations, heuristic_prob {cfg['heuristic_prob']}. Runs that miss the budget "
@@ -256,6 +228,13 @@ def markdown(summ: dict) -> str:
              "Oracle gap = the oracle's median speedup / the model's (1: the model does as well "
              "as the ground truth). The last column is the learned heuristic against the best "
              "planner that learns nothing: HRRT* + informed sampling over Informed RRT*.", ""]
+    sources = dict.fromkeys(r.get("source") for r in summ["families"].values())
+    lines += ["Problems from: " + "; ".join(f"`{s}`" for s in sources if s) + ".", ""]
+    if summ.get("wall_s") is not None and summ.get("machine"):
+        mc = summ["machine"]
+        lines += [f"The whole evaluation took {summ['wall_s'] / 60:.1f} min on "
+                  f"{mc.get('cpu_model')} ({mc.get('cpu_affinity')} cores, "
+                  f"{mc.get('backend')}).", ""]
     for title, rows in (("Groups", summ["groups"]), ("Families", summ["families"])):
         lines += [f"## {title}", "", "| set | maps | problems | runs | safe | connected | "
                   "safe & conn. | IoU GT / corridor | HRRT* first | HRRT* 5 % | "
@@ -284,6 +263,44 @@ def markdown(summ: dict) -> str:
                 f"{_f(gap.get('near_optimal_speedup'))} | "
                 f"{sp('informed_rrt_star', 'near_optimal_speedup')} | "
                 f"{fmt_speedup(r.get('informed_near_optimal_speedup'))} |")
+        lines.append("")
+    diff = {n: r["by_difficulty"] for n, r in summ["groups"].items() if "by_difficulty" in r}
+    if diff:
+        lines += ["## By difficulty", "",
+                  "HRRT*'s speedups on the problems grouped by RRT*'s restricted mean "
+                  "iterations to a first path (a first path has room to come sooner only where "
+                  "RRT* needs long for it).", "",
+                  "| group | difficulty | problems | HRRT* first | HRRT* 5 % |",
+                  "| --- | --- | --- | --- | --- |"]
+        for n, d in diff.items():
+            for label, r in d.items():
+                lines.append(f"| {n} | {label} | {r['problems']} | "
+                             f"{fmt_speedup(r['first_solution_speedup'])} | "
+                             f"{fmt_speedup(r['near_optimal_speedup'])} |")
+        lines.append("")
+    times = {n: r["timing"] for n, r in summ["groups"].items() if "timing" in r}
+    if times:
+        ms = lambda v: _f(v * 1e3, "{:.1f}")  # noqa: E731
+        lines += ["## Time", "",
+                  "Milliseconds per problem, means over the group's problems. Model: the "
+                  "generator's T passes, one problem at a time and in batches of up to 64. "
+                  "Planner: wall time per iteration of one run (the batched call's time, "
+                  "compilation left out, over its runs and iterations: all of this machine's "
+                  "cores at once) x the problem's restricted mean iterations. Net saved: RRT*'s "
+                  "planner time less HRRT*'s less the model's batch-1 time; > 0 is a gain.", "",
+                  "| group | model batch 1 / batched | us per iteration RRT* / HRRT* | "
+                  "planner to first RRT* / HRRT* | planner to 5 % RRT* / HRRT* | "
+                  "net saved first | net saved 5 % | share with net gain 5 % |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for n, t in times.items():
+            us = t["iteration_us"]
+            lines.append(
+                f"| {n} | {ms(t['inference_batch1_s'])} / {ms(t['inference_batched_s'])} | "
+                f"{_f(us.get('rrt_star'), '{:.1f}')} / {_f(us.get('hrrt_star'), '{:.1f}')} | "
+                f"{ms(t['rrt_first_s'])} / {ms(t['hrrt_first_s'])} | "
+                f"{ms(t['rrt_near_optimal_s'])} / {ms(t['hrrt_near_optimal_s'])} | "
+                f"{ms(t['net_saved_first_s'])} | {ms(t['net_saved_near_optimal_s'])} | "
+                f"{t['net_positive_near_optimal']:.2f} |")
         lines.append("")
     checks = {n: r["ompl_check"] for n, r in summ["groups"].items() if "ompl_check" in r}
     if checks:

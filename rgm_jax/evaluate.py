@@ -21,6 +21,13 @@ over problems, the median of those ratios with a two-level bootstrap interval (m
 runs), beside both methods' success at the budget. An *efficient* heuristic (the paper's term,
 made concrete) is safe, connected, and its HRRT* restricted mean iterations to within 5 % of
 the optimum is below RRT*'s.
+
+Time (``timing_summary``): the model's seconds per problem (batched and at batch 1) and each
+method's seconds per iteration (its batched call, compilation left out), so that the planner
+time HRRT* saves and the net of it after the model's time are known per problem.
+
+Results are the typed containers of ``rgm_jax.results`` (``Scores``, ``Runs``, ``SetResult``,
+``SetSummary``).
 """
 
 from __future__ import annotations
@@ -30,8 +37,21 @@ import dataclasses
 import jax
 import numpy as np
 
-from rgm_jax import data, geometry, ground_truth, stats, train
+from rgm_jax import data, geometry, ground_truth, stats, timing, train
 from rgm_jax.planner import PlannerConfig, plan_batch
+from rgm_jax.results import (
+    ByDifficulty,
+    GainRatio,
+    MethodSummary,
+    OmplCheck,
+    ProblemSet,
+    Runs,
+    Scores,
+    SetResult,
+    SetSummary,
+    Success,
+    Timing,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,7 +102,7 @@ def predict(state: train.TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
 
 
 def heuristic_metrics(h_BxSxS, occ_BxSxS, start_Bx2, goal_Bx2, gt_BxSxS=None,
-                      threshold: float = 0.5) -> dict[str, np.ndarray]:
+                      threshold: float = 0.5) -> Scores:
     """Per-problem scores ``[B]`` of heuristics ``h`` in [0, 1] on maps ``occ`` (True =
     obstacle), start and goal in the same cells; IoU and Dice only with a ground truth."""
     h = np.asarray(h_BxSxS, np.float32)
@@ -91,21 +111,27 @@ def heuristic_metrics(h_BxSxS, occ_BxSxS, start_Bx2, goal_Bx2, gt_BxSxS=None,
         raise ValueError(f"h_BxSxS {h.shape} and occ_BxSxS {occ.shape} must be equal [B, s, s]")
     H = h > threshold
     ax = (1, 2)
+    safe = ~(H & occ).any(ax)
+    conn = np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b], 4)
+                     for b in range(len(h))])
     out = dict(
         mass_on_obstacles=(h * occ).sum(ax) / np.maximum(h.sum(ax), 1e-12),
-        safe=~(H & occ).any(ax),
-        connected=np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b], 4)
-                            for b in range(len(h))]),
+        safe=safe, connected=conn, safe_and_connected=safe & conn,
         connected_8=np.array([ground_truth.connects(H[b] & ~occ[b], start_Bx2[b], goal_Bx2[b])
                               for b in range(len(h))]),
         area_ratio=H.sum(ax) / np.maximum((~occ).sum(ax), 1),
     )
     if gt_BxSxS is not None:
         G = np.asarray(gt_BxSxS) > 0.5
-        inter = (H & G).sum(ax)
-        out["iou"] = inter / np.maximum((H | G).sum(ax), 1)
-        out["dice"] = 2 * inter / np.maximum(H.sum(ax) + G.sum(ax), 1)
-    return out
+        out["iou"] = iou(H, G)
+        out["dice"] = 2 * (H & G).sum(ax) / np.maximum(H.sum(ax) + G.sum(ax), 1)
+    return Scores(**out)
+
+
+def iou(A_BxSxS, B_BxSxS) -> np.ndarray:
+    """Per problem ``[B]``: |A & B| / |A | B| of two cell sets (0 where both are empty)."""
+    ax = (1, 2)
+    return (A_BxSxS & B_BxSxS).sum(ax) / np.maximum((A_BxSxS | B_BxSxS).sum(ax), 1)
 
 
 def optimal_costs(occ_BxHxW, start_Bx2, goal_Bx2) -> np.ndarray:
@@ -122,41 +148,38 @@ def planner_config(algorithm: str, cfg: EvalConfig) -> PlannerConfig:
 
 
 def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algorithm: str,
-                  cfg: EvalConfig, key: jax.Array) -> dict[str, np.ndarray]:
-    """``cfg.seeds`` runs of ``algorithm`` on each problem: ``[S, B]`` arrays ``first_iter``
-    (inf: no path), ``first_cost``, ``final_cost``, ``success`` and ``hit_<r>`` (iterations to
-    cost <= r x optimum, inf: never) for each target ratio; ``cost_curve`` ``[S, B, R]``, the
-    best cost after every ``record_every`` (100) iterations. The keys depend only on ``key``,
-    so two algorithms given the same key see the same seeds."""
+                  cfg: EvalConfig, key: jax.Array) -> Runs:
+    """``cfg.seeds`` runs of ``algorithm`` on each of the B problems in one batched call, timed
+    with its compilation left out. The keys depend only on ``key``, so two algorithms given
+    the same key see the same seeds."""
     B = len(occ_BxHxW)
     keys = jax.random.split(key, (cfg.seeds, B))
     pc = planner_config(algorithm, cfg)
     heur = heuristic_BxHxW if pc.uses_heuristic else None
-    r = jax.device_get(plan_batch(occ_BxHxW, start_Bx2, goal_Bx2, heur, keys, pc,
-                                  opt_cost_B=np.asarray(opt_B, np.float32)))
+    r, run_s, _ = timing.timed(plan_batch, occ_BxHxW, start_Bx2, goal_Bx2, heur, keys, pc,
+                               opt_cost_B=np.asarray(opt_B, np.float32))
+    r = jax.device_get(r)
     never = lambda it: np.where(np.asarray(it) < 0, np.inf, np.asarray(it, np.float64))  # noqa: E731
-    out = dict(first_iter=never(r.first_iter), first_cost=np.asarray(r.first_cost),
-               final_cost=np.asarray(r.cost), success=np.asarray(r.success),
-               cost_curve=np.asarray(r.cost_curve))
-    for j, ratio in enumerate(cfg.target_ratios):
-        out[f"hit_{ratio:g}"] = never(r.hit_iter[..., j])
-    return out
+    return Runs(first_iter=never(r.first_iter), first_cost=np.asarray(r.first_cost),
+                final_cost=np.asarray(r.cost), success=np.asarray(r.success),
+                hit=never(r.hit_iter), cost_curve=np.asarray(r.cost_curve),
+                iter_s=np.full(B, run_s / (cfg.seeds * B * cfg.iterations)),
+                target_ratios=tuple(cfg.target_ratios))
 
 
-def ompl_runs(occ_BxHxW, start_Bx2, goal_Bx2, opt_B, cfg: EvalConfig, seed: int
-              ) -> dict[str, np.ndarray]:
+def ompl_runs(occ_BxHxW, start_Bx2, goal_Bx2, opt_B, cfg: EvalConfig, seed: int) -> Runs:
     """OMPL RRTstar (single thread, ``planner.ompl_peer``) with the RRT* settings of
-    ``planner_config("rrt_star", cfg)``: ``cfg.seeds`` runs on each of the B problems, the
-    fields of ``planning_runs`` as ``[S, B]`` arrays. ``hit_<r>`` is the first multiple of
-    ``cfg.ompl_record_every`` whose best path is within r x optimum (OMPL reports its best
-    cost only between solve calls), so it is late by less than that."""
+    ``planner_config("rrt_star", cfg)``: ``cfg.seeds`` runs on each of the B problems. Its
+    ``hit`` is the first multiple of ``cfg.ompl_record_every`` whose best path is within the
+    ratio (OMPL reports its best cost only between solve calls), so it is late by less than
+    that."""
     from rgm_jax.planner.ompl_peer import rrt_star_ompl
 
     pc = planner_config("rrt_star", cfg)
-    S, B = cfg.seeds, len(occ_BxHxW)
-    f = {k: np.full((S, B), np.inf) for k in ("first_iter", "first_cost", "final_cost")}
-    f |= {f"hit_{r:g}": np.full((S, B), np.inf) for r in cfg.target_ratios}
-    f["success"] = np.zeros((S, B), bool)
+    S, B, R = cfg.seeds, len(occ_BxHxW), len(cfg.target_ratios)
+    first, first_cost, final = (np.full((S, B), np.inf) for _ in range(3))
+    hit = np.full((S, B, R), np.inf)
+    ok = np.zeros((S, B), bool)
     every = cfg.ompl_record_every
     for b in range(B):
         for k in range(S):
@@ -165,17 +188,18 @@ def ompl_runs(occ_BxHxW, start_Bx2, goal_Bx2, opt_B, cfg: EvalConfig, seed: int
                               seed * 100_003 + b * 1009 + k, every,
                               rewire_factor=pc.rewire_factor, k_nearest=pc.neighbors == "knn")
             if r["first_iter"] >= 0:
-                f["first_iter"][k, b], f["first_cost"][k, b] = r["first_iter"], r["first_cost"]
-            f["final_cost"][k, b], f["success"][k, b] = r["cost"], r["success"]
-            for ratio in cfg.target_ratios:
-                hit = np.flatnonzero(r["cost_curve"] <= ratio * opt_B[b])
-                if len(hit):
-                    f[f"hit_{ratio:g}"][k, b] = (hit[0] + 1) * every
-    return f
+                first[k, b], first_cost[k, b] = r["first_iter"], r["first_cost"]
+            final[k, b], ok[k, b] = r["cost"], r["success"]
+            for j, ratio in enumerate(cfg.target_ratios):
+                at = np.flatnonzero(r["cost_curve"] <= ratio * opt_B[b])
+                if len(at):
+                    hit[k, b, j] = (at[0] + 1) * every
+    return Runs(first_iter=first, first_cost=first_cost, final_cost=final, success=ok, hit=hit,
+                iter_s=np.full(B, np.nan), target_ratios=tuple(cfg.target_ratios))
 
 
 def speedup(base_SxB, new_SxB, key: jax.Array, budget: int, *, map_id_B=None,
-            n_boot: int = 2000) -> dict:
+            n_boot: int = 2000) -> stats.Speedup:
     """``stats.speedup`` (restricted means, censored at ``budget``; two-level bootstrap over
     maps and runs) with its resampling seeded by a JAX key."""
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel())
@@ -200,13 +224,12 @@ def gain_ratio(oracle, model) -> float | None:
     return None if np.isnan(r) else float(r)
 
 
-def efficient(metrics: dict, rrt_runs: dict, h_runs: dict, budget: int, ratio: float = 1.05
-              ) -> np.ndarray:
-    """Per problem: safe, connected, and HRRT*'s restricted mean iterations to within
-    ``ratio`` of the optimum below RRT*'s."""
-    k = f"hit_{ratio:g}"
-    faster = stats.restricted_mean(h_runs[k], budget) < stats.restricted_mean(rrt_runs[k], budget)
-    return metrics["safe"] & metrics["connected"] & faster
+def efficient(scores: Scores, rrt: Runs, hrrt: Runs, budget: int) -> np.ndarray:
+    """Per problem: safe, connected, and HRRT*'s restricted mean iterations to within 5 % of
+    the optimum below RRT*'s."""
+    faster = (stats.restricted_mean(hrrt.near_optimal, budget)
+              < stats.restricted_mean(rrt.near_optimal, budget))
+    return scores.safe & scores.connected & faster
 
 
 # What runs beside RRT*: name -> (planner algorithm, which heuristic it samples).
@@ -219,54 +242,63 @@ METHODS = {
 }
 
 
-def evaluate_problems(state: train.TrainState, occ_BxHxW, start_Bx2, goal_Bx2, key, *,
-                      oracle_BxSxS=None, opt_cost_B=None, disk_radius: float = 2.0,
-                      cfg: EvalConfig = EvalConfig(), methods=tuple(METHODS)) -> dict:
-    """Heuristic quality and planning runs for B problems on maps at the planning resolution
-    (start, goal in its cells). The model sees the maps area-resampled to its input size. The
-    oracle (the ground truth at the model's resolution, or anything else given) is scored and
-    planned with like the model's heuristic. Returns ``{"metrics": {name: [B]}, "oracle_metrics",
-    "opt_cost": [B], "map_id": [B], "runs": {method: {field: [S, B]}}, "heuristic": [B, s,
-    s]}``."""
-    occ = np.asarray(occ_BxHxW, bool)
+def _predict_timed(state, occ_m, st, gl, key, disk_radius: float, repeats: int = 3):
+    """The model's outputs for the whole set, and its seconds per problem batched (the set's
+    time over B) and one problem at a time (median of ``repeats`` calls on the first)."""
+    h, run_s, _ = timing.timed(predict, state, occ_m, st, gl, key, disk_radius=disk_radius)
+    one = [timing.timed(predict, state, occ_m[:1], st[:1], gl[:1], key,
+                        disk_radius=disk_radius)[1] for _ in range(repeats)]
+    return h, run_s / len(occ_m), float(np.median(one))
+
+
+def evaluate_problems(state: train.TrainState, problems: ProblemSet, key, *,
+                      disk_radius: float = 2.0, cfg: EvalConfig = EvalConfig(),
+                      methods=tuple(METHODS)) -> SetResult:
+    """Heuristic quality, model time and planning runs for a set of problems at the planning
+    resolution. The model sees the maps area-resampled to its input size. The oracle (the
+    ground truth at the model's resolution, or anything else given) is scored and planned with
+    like the model's heuristic; ``methods`` that need an oracle are skipped without one."""
+    occ = np.asarray(problems.occ, bool)
+    start, goal = np.asarray(problems.start), np.asarray(problems.goal)
+    oracle = problems.oracle
     s = state.config.size
     scale = s / occ.shape[-1]
     occ_m = ground_truth.to_model_res(occ, s) > 0.5
-    st, gl = np.asarray(start_Bx2) * scale, np.asarray(goal_Bx2) * scale
+    st, gl = start * scale, goal * scale
     k_pred, k_plan = jax.random.split(key)
-    h = predict(state, occ_m, st, gl, k_pred, disk_radius=disk_radius)[-1]
-    out = dict(heuristic=h, metrics=heuristic_metrics(h, occ_m, st, gl, oracle_BxSxS,
-                                                      cfg.threshold))
+    h_T, infer_s, infer1_s = _predict_timed(state, occ_m, st, gl, k_pred, disk_radius)
+    h = h_T[-1]
+    scores = heuristic_metrics(h, occ_m, st, gl, oracle, cfg.threshold)
     corr = ground_truth.to_model_res(np.stack([geometry.corridor(o, a, b, 0.1) for o, a, b in
-                                               zip(occ, start_Bx2, goal_Bx2, strict=True)]), s)
-    H, C = h > cfg.threshold, corr > 0.5
-    out["metrics"]["iou_corridor"] = (H & C).sum((1, 2)) / np.maximum((H | C).sum((1, 2)), 1)
-    if oracle_BxSxS is not None:
-        out["oracle_metrics"] = heuristic_metrics(oracle_BxSxS, occ_m, st, gl, oracle_BxSxS,
-                                                  cfg.threshold)
-    opt = optimal_costs(occ, start_Bx2, goal_Bx2) if opt_cost_B is None else np.asarray(
-        opt_cost_B, np.float64)  # the exact optimum, unless the caller knows it
-    out["opt_cost"] = opt
-    out["map_id"] = map_ids(occ)
-    heur = {"model": h, "oracle": oracle_BxSxS}
-    out["runs"] = {}
+                                               zip(occ, start, goal, strict=True)]), s)
+    scores = scores.replace(iou_corridor=iou(h > cfg.threshold, corr > 0.5))
+    oracle_scores = None if oracle is None else heuristic_metrics(oracle, occ_m, st, gl, oracle,
+                                                                  cfg.threshold)
+    # the exact optimum, unless the caller knows it
+    opt = (optimal_costs(occ, start, goal) if problems.opt_cost is None
+           else np.asarray(problems.opt_cost, np.float64))
+    heur = {"model": h, "oracle": oracle}
+    runs = {}
     for name in methods:
         alg, which = METHODS[name]
-        if which == "oracle" and oracle_BxSxS is None:
+        if which == "oracle" and oracle is None:
             continue
-        out["runs"][name] = planning_runs(occ, start_Bx2, goal_Bx2, heur.get(which), opt, alg,
-                                          cfg, k_plan)
-    n = min(cfg.ompl_problems, len(occ))
-    if n and "rrt_star" in out["runs"] and not _has_ompl():
+        runs[name] = planning_runs(occ, start, goal, heur.get(which), opt, alg, cfg, k_plan)
+    B = len(occ)
+    res = SetResult(scores=scores, oracle_scores=oracle_scores, opt_cost=opt,
+                    map_id=map_ids(occ), runs=runs, heuristic=h,
+                    infer_s=np.full(B, infer_s), infer1_s=np.full(B, infer1_s))
+    n = min(cfg.ompl_problems, B)
+    if n and "rrt_star" in runs and not _has_ompl():
         import warnings
 
         warnings.warn("OMPL is not installed (pip install ompl): no OMPL check in this "
                       "evaluation", stacklevel=2)
-    elif n and "rrt_star" in out["runs"]:
+    elif n and "rrt_star" in runs:
         seed = int(jax.random.randint(k_plan, (), 0, 2**30))
-        out["ompl"] = ompl_runs(occ[:n], start_Bx2[:n], goal_Bx2[:n], opt[:n], cfg, seed)
-        out["ompl_problems"] = np.arange(n)  # which problems of ``runs`` OMPL ran
-    return out
+        res = res.replace(ompl=ompl_runs(occ[:n], start[:n], goal[:n], opt[:n], cfg, seed),
+                          ompl_problems=np.arange(n))
+    return res
 
 
 def _has_ompl() -> bool:
@@ -280,86 +312,112 @@ DIFFICULTY = (("easy (< 300)", 0, 300), ("medium (300-1000)", 300, 1000),
               ("hard (> 1000)", 1000, np.inf))
 
 
-def summarise(res: dict, key: jax.Array, cfg: EvalConfig = EvalConfig()) -> dict:
+def timing_summary(res: SetResult, budget: int) -> Timing | None:
+    """Seconds per problem (means over problems): the model's inference, batched and at
+    batch 1; RRT*'s and HRRT*'s planner time to a first path and to within 5 % (a problem's
+    restricted mean iterations x its measured seconds per iteration); and the net time HRRT*
+    saves, RRT*'s planner time less HRRT*'s less the model's batch-1 time (one problem planned
+    as it comes). None without both methods' runs or the model's times."""
+    if not {"rrt_star", "hrrt_star"} <= set(res.runs) or res.infer1_s is None:
+        return None
+    rrt, hr = res.runs["rrt_star"], res.runs["hrrt_star"]
+    t = lambda r, it: stats.restricted_mean(it, budget) * r.iter_s  # noqa: E731
+    rf, hf = t(rrt, rrt.first_iter), t(hr, hr.first_iter)
+    rn, hn = t(rrt, rrt.near_optimal), t(hr, hr.near_optimal)
+    net_n = rn - hn - res.infer1_s
+    return Timing(
+        inference_batch1_s=float(np.mean(res.infer1_s)),
+        inference_batched_s=float(np.mean(res.infer_s)),
+        iteration_us={m: float(np.mean(r.iter_s) * 1e6) for m, r in res.runs.items()},
+        rrt_first_s=float(np.mean(rf)), hrrt_first_s=float(np.mean(hf)),
+        rrt_near_optimal_s=float(np.mean(rn)), hrrt_near_optimal_s=float(np.mean(hn)),
+        net_saved_first_s=float(np.mean(rf - hf - res.infer1_s)),
+        net_saved_near_optimal_s=float(np.mean(net_n)),
+        net_positive_near_optimal=float(np.mean(net_n > 0)))
+
+
+def summarise(res: SetResult, key: jax.Array, cfg: EvalConfig = EvalConfig(),
+              group: str | None = None) -> SetSummary:
     """The numbers of ``evaluate_problems`` a table shows, every one on the same problems:
 
     - ``maps``, ``problems``, ``runs`` (per method) behind the table;
-    - mean heuristic metrics, and the share of problems safe, connected, safe and connected,
-      efficient;
+    - mean heuristic scores (safe, connected, efficient, ...: shares of problems);
     - per method: success at the budget (a first path; within 5 %), the restricted mean
       iterations to each, and first-path success within 1/8, 1/4, 1/2 and all of the budget;
       beside RRT*, the speedups to the first path and to within 5 % (``stats.speedup``);
     - ``informed_near_optimal_speedup``: HRRT* + informed against Informed RRT* (the learned
       heuristic against the best planner that learns nothing), to within 5 %;
     - ``by_difficulty``: HRRT*'s speedups on the problems whose RRT* restricted mean to a
-      first path is under 300 iterations, 300-1000, and over 1000."""
-    m = res["metrics"]
-    base = res["runs"]["rrt_star"]
+      first path is under 300 iterations, 300-1000, and over 1000;
+    - ``timing`` (``timing_summary``) and the OMPL check, where their runs exist."""
+    base = res.runs["rrt_star"]
     T = cfg.iterations
-    B = int(len(res["opt_cost"]))
-    map_id = res.get("map_id")
-    if map_id is None:
-        map_id = np.arange(B)
-    sp = lambda b, n, mask=slice(None): speedup(b[:, mask], n[:, mask], key, T,  # noqa: E731
-                                                map_id_B=map_id[mask], n_boot=cfg.n_boot)
-    summ = dict(problems=B, maps=int(len(np.unique(map_id))), runs=int(base["first_iter"].size),
-                budget=T, heuristic={k: float(np.mean(v)) for k, v in m.items()})
-    summ["heuristic"]["safe_and_connected"] = float(np.mean(m["safe"] & m["connected"]))
-    if "hrrt_star" in res["runs"]:
-        summ["heuristic"]["efficient"] = float(np.mean(efficient(m, base, res["runs"][
-            "hrrt_star"], T)))
-    if "oracle_metrics" in res:
-        summ["oracle_heuristic"] = {k: float(np.mean(v)) for k, v in res["oracle_metrics"].items()}
-    summ["methods"] = {}
-    budgets = [T // 8, T // 4, T // 2, T]
-    for name, r in res["runs"].items():
-        row = dict(success={str(b): float(np.mean(r["first_iter"] <= b)) for b in budgets})
-        row["success_at_budget"] = dict(first=stats.success(r["first_iter"], T),
-                                        near_optimal=stats.success(r["hit_1.05"], T))
-        row["restricted_mean_first_iter"] = float(np.mean(stats.restricted_mean(
-            r["first_iter"], T)))
-        row["restricted_mean_near_optimal_iter"] = float(np.mean(stats.restricted_mean(
-            r["hit_1.05"], T)))
-        if name != "rrt_star":
-            row["first_solution_speedup"] = sp(base["first_iter"], r["first_iter"])
-            row["near_optimal_speedup"] = sp(base["hit_1.05"], r["hit_1.05"])
-        summ["methods"][name] = row
-    runs = res["runs"]
-    if {"informed_rrt_star", "hrrt_star_informed"} <= set(runs):
-        summ["informed_near_optimal_speedup"] = sp(runs["informed_rrt_star"]["hit_1.05"],
-                                                   runs["hrrt_star_informed"]["hit_1.05"])
+    map_id = res.map_id
+
+    def sp(b, n, mask=slice(None)):
+        return speedup(b[:, mask], n[:, mask], key, T, map_id_B=map_id[mask],
+                       n_boot=cfg.n_boot)
+
+    runs = res.runs
+    scores = res.scores
     if "hrrt_star" in runs:
-        hard = stats.restricted_mean(base["first_iter"], T)
-        summ["by_difficulty"] = {}
+        scores = scores.replace(efficient=efficient(scores, base, runs["hrrt_star"], T))
+    methods = {}
+    for name, r in runs.items():
+        other = {} if name == "rrt_star" else dict(
+            first_solution_speedup=sp(base.first_iter, r.first_iter),
+            near_optimal_speedup=sp(base.near_optimal, r.near_optimal))
+        methods[name] = MethodSummary(
+            success={str(b): float(np.mean(r.first_iter <= b))
+                     for b in (T // 8, T // 4, T // 2, T)},
+            success_at_budget=Success(first=stats.success(r.first_iter, T),
+                                      near_optimal=stats.success(r.near_optimal, T)),
+            restricted_mean_first_iter=float(np.mean(stats.restricted_mean(r.first_iter, T))),
+            restricted_mean_near_optimal_iter=float(np.mean(stats.restricted_mean(
+                r.near_optimal, T))),
+            **other)
+    out = dict(problems=len(res), maps=int(len(np.unique(map_id))),
+               runs=int(base.first_iter.size), budget=T, heuristic=scores.mean(),
+               methods=methods, group=group, timing=timing_summary(res, T))
+    if res.oracle_scores is not None:
+        out["oracle_heuristic"] = res.oracle_scores.mean()
+    if "hrrt_star" in methods:
+        out["first_solution_speedup"] = methods["hrrt_star"].first_solution_speedup
+        out["near_optimal_speedup"] = methods["hrrt_star"].near_optimal_speedup
+    if {"informed_rrt_star", "hrrt_star_informed"} <= set(runs):
+        out["informed_near_optimal_speedup"] = sp(runs["informed_rrt_star"].near_optimal,
+                                                  runs["hrrt_star_informed"].near_optimal)
+    if "hrrt_star" in runs:
+        hard = stats.restricted_mean(base.first_iter, T)
+        hr = runs["hrrt_star"]
+        out["by_difficulty"] = {}
         for label, lo, hi in DIFFICULTY:
             mask = np.flatnonzero((hard >= lo) & (hard < hi))
-            summ["by_difficulty"][label] = dict(
+            out["by_difficulty"][label] = ByDifficulty(
                 problems=int(len(mask)),
-                first_solution_speedup=sp(base["first_iter"], runs["hrrt_star"]["first_iter"],
-                                          mask),
-                near_optimal_speedup=sp(base["hit_1.05"], runs["hrrt_star"]["hit_1.05"], mask))
-    if {"hrrt_star", "hrrt_star_oracle"} <= set(summ["methods"]):
-        summ["oracle_gain_ratio"] = {
-            f: gain_ratio(summ["methods"]["hrrt_star_oracle"][f]["median"],
-                          summ["methods"]["hrrt_star"][f]["median"])
-            for f in ("first_solution_speedup", "near_optimal_speedup")}
-    if "ompl" in res:
+                first_solution_speedup=sp(base.first_iter, hr.first_iter, mask),
+                near_optimal_speedup=sp(base.near_optimal, hr.near_optimal, mask))
+    if {"hrrt_star", "hrrt_star_oracle"} <= set(methods):
+        o, m = methods["hrrt_star_oracle"], methods["hrrt_star"]
+        out["oracle_gain_ratio"] = GainRatio(
+            first_solution_speedup=gain_ratio(o.first_solution_speedup.median,
+                                              m.first_solution_speedup.median),
+            near_optimal_speedup=gain_ratio(o.near_optimal_speedup.median,
+                                            m.near_optimal_speedup.median))
+    if res.ompl is not None:
         # the same problems (the first n) and budgets: is our RRT* baseline a fair one?
-        idx = res["ompl_problems"]
-        ours = {k: v[:, idx] for k, v in base.items()}
-        om = res["ompl"]
+        idx = res.ompl_problems
+        ours, om = base.take(idx), res.ompl
         rm = lambda it: float(np.mean(stats.restricted_mean(it, T)))  # noqa: E731
-        summ["ompl_check"] = dict(
-            problems=len(idx), runs=int(om["first_iter"].size),
-            ompl_restricted_mean_first_iter=rm(om["first_iter"]),
-            ours_restricted_mean_first_iter=rm(ours["first_iter"]),
-            ompl_restricted_mean_near_optimal_iter=rm(om["hit_1.05"]),
-            ours_restricted_mean_near_optimal_iter=rm(ours["hit_1.05"]),
-            ompl_success=float(np.mean(om["success"])),
-            ours_success=float(np.mean(ours["success"])),
-            # OMPL's iterations over ours: > 1 means OMPL needs more, our baseline is not slow
-            first_solution_ratio=speedup(om["first_iter"], ours["first_iter"], key, T,
+        out["ompl_check"] = OmplCheck(
+            problems=len(idx), runs=int(om.first_iter.size),
+            ompl_restricted_mean_first_iter=rm(om.first_iter),
+            ours_restricted_mean_first_iter=rm(ours.first_iter),
+            ompl_restricted_mean_near_optimal_iter=rm(om.near_optimal),
+            ours_restricted_mean_near_optimal_iter=rm(ours.near_optimal),
+            ompl_success=float(np.mean(om.success)), ours_success=float(np.mean(ours.success)),
+            first_solution_ratio=speedup(om.first_iter, ours.first_iter, key, T,
                                          map_id_B=map_id[idx], n_boot=cfg.n_boot),
-            near_optimal_ratio=speedup(om["hit_1.05"], ours["hit_1.05"], key, T,
+            near_optimal_ratio=speedup(om.near_optimal, ours.near_optimal, key, T,
                                        map_id_B=map_id[idx], n_boot=cfg.n_boot))
-    return summ
+    return SetSummary(**out)

@@ -22,6 +22,20 @@ kept.
 from __future__ import annotations
 
 import numpy as np
+from flax import struct
+
+
+@struct.dataclass
+class Speedup:
+    """A baseline against a new method over a set of problems (``speedup``)."""
+
+    median: float | None  # over problems of the ratio of restricted means; None: no problems
+    ci95: tuple  # (low, high), the two-level bootstrap's 2.5 and 97.5 percentiles
+    maps: int
+    problems: int
+    runs: int  # per method
+    success_base: float | None  # shares of runs within the budget
+    success_new: float | None
 
 
 def restricted_mean(it_SxB, budget: int) -> np.ndarray:
@@ -48,13 +62,13 @@ def ratios(base_SxB, new_SxB, budget: int) -> np.ndarray:
 
 
 def speedup(base_SxB, new_SxB, budget: int, rng: np.random.Generator, *, map_id_B=None,
-            n_boot: int = 2000) -> dict:
+            n_boot: int = 2000) -> Speedup:
     """Baseline over new, per problem the ratio of restricted means, over problems its median,
     with a 95 % two-level bootstrap interval (maps, then runs within each problem; percentile
     method). ``map_id_B`` names each problem's map (default: every problem its own map).
 
-    Returns ``median``, ``ci95``, how many ``maps``, ``problems`` and ``runs`` (per method) it
-    rests on, and both methods' ``success`` at the budget."""
+    Returns the median, its interval, how many maps, problems and runs (per method) it rests
+    on, and both methods' success at the budget."""
     a = np.minimum(np.asarray(base_SxB, np.float64), budget)
     b = np.minimum(np.asarray(new_SxB, np.float64), budget)
     if a.shape != b.shape or a.ndim != 2:
@@ -65,8 +79,8 @@ def speedup(base_SxB, new_SxB, budget: int, rng: np.random.Generator, *, map_id_
     if map_id.shape != (B,):
         raise ValueError(f"map_id_B must have one entry a problem ({B}), got {map_id.shape}")
     if B == 0:
-        return dict(median=None, ci95=[None, None], maps=0, problems=0, runs=0,
-                    success_base=None, success_new=None)
+        return Speedup(median=None, ci95=(None, None), maps=0, problems=0, runs=0,
+                       success_base=None, success_new=None)
     out = dict(maps=int(len(np.unique(map_id))), problems=int(B), runs=int(S * B),
                success_base=success(base_SxB, budget), success_new=success(new_SxB, budget))
     _, inv = np.unique(map_id, return_inverse=True)
@@ -78,5 +92,5 @@ def speedup(base_SxB, new_SxB, budget: int, rng: np.random.Generator, *, map_id_
         boot[i] = np.median(ratios(np.take_along_axis(a[:, P], k, 0),
                                    np.take_along_axis(b[:, P], k, 0), budget))
     lo, hi = np.percentile(boot, [2.5, 97.5])
-    return dict(median=float(np.median(ratios(a, b, budget))), ci95=[float(lo), float(hi)],
-                **out)
+    return Speedup(median=float(np.median(ratios(a, b, budget))), ci95=(float(lo), float(hi)),
+                   **out)

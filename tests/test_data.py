@@ -101,10 +101,17 @@ def test_corrupt_shard_is_never_read(built, tmp_path):
     with pytest.raises(data.CorruptShardError, match=bad):
         data.load(copy, "train")
     m = json.loads((copy / "manifest.json").read_text())
-    m["complete"] = False
+    m["complete"] = False  # as a killed build leaves it: the test split done, train not yet
+    m["shards"] = [s for s in m["shards"] if s["file"] != bad]
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match="did not finish the 'train' split"):
+        data.load(copy, "train")
+    kept = sum(c["kept"] for c in man["counts"]["test"].values())
+    assert len(data.load(copy, "test")["start"]) == kept
+    del m["plan"]  # a manifest from before plans were written: nothing is read unfinished
     (copy / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ValueError, match="did not finish"):
-        data.load(copy, "train")
+        data.load(copy, "test")
     with pytest.raises(FileNotFoundError, match="manifest"):
         data.load(tmp_path / "nothing")
 

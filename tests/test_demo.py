@@ -39,9 +39,15 @@ def test_rerun_reuses_data_and_run_and_reports_the_same(demo_out):
     out, s = demo_out
     shards = {f: f.stat().st_mtime_ns for f in out.glob("demo-*/*.npz")}
     again = demo.run_demo(out, train=True, cfg=CFG, progress=False)
-    drop = lambda d: {k: v for k, v in d.items() if k not in ("date", "times")}  # noqa: E731
-    assert drop(again) == drop(s)
+    assert _untimed(again) == _untimed(s)
     assert shards and shards == {f: f.stat().st_mtime_ns for f in out.glob("demo-*/*.npz")}
+
+
+def _untimed(x):
+    """The summary without what a clock measured (the date, times, timing)."""
+    if isinstance(x, dict):
+        return {k: _untimed(v) for k, v in x.items() if k not in ("date", "times", "timing")}
+    return x
 
 
 def test_cli_bad_input(tmp_path, capsys):

@@ -1,11 +1,15 @@
 """Heuristic metrics by hand, the speedup statistic, and planning runs with an oracle."""
 
+import json
+
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgm_jax import evaluate, geometry, stats
+from rgm_jax import evaluate, geometry, stats, timing
 from rgm_jax.eval_suite import spread_over_maps
+from rgm_jax.results import Runs, Scores, SetResult, to_json
 
 
 def _wall_map():
@@ -20,21 +24,21 @@ def test_metrics_by_hand():
     h[0, 0, 1:7] = 1.0  # across the top row, round the wall
     h[0, 1:4, 1] = h[0, 1:4, 6] = 1.0  # down to the start's and the goal's rows
     m = evaluate.heuristic_metrics(h, occ, s, g)
-    assert m["safe"][0] and m["connected"][0] and m["mass_on_obstacles"][0] == 0
-    assert m["area_ratio"][0] == pytest.approx(12 / 58)
+    assert m.safe[0] and m.connected[0] and m.mass_on_obstacles[0] == 0
+    assert m.area_ratio[0] == pytest.approx(12 / 58)
     broken = h.copy()
     broken[0, 0, 3] = 0.0
-    assert not evaluate.heuristic_metrics(broken, occ, s, g)["connected"][0]
+    assert not evaluate.heuristic_metrics(broken, occ, s, g).connected[0]
     through = broken.copy()
     through[0, 4, 2:7] = 0.8  # a straight line through the wall, the way round broken
     mt = evaluate.heuristic_metrics(through, occ, s, g)
-    assert not mt["safe"][0]
-    assert not mt["connected"][0]  # obstacle cells never join a chain
-    assert mt["mass_on_obstacles"][0] == pytest.approx(0.8 / (11 + 5 * 0.8))
+    assert not mt.safe[0]
+    assert not mt.connected[0]  # obstacle cells never join a chain
+    assert mt.mass_on_obstacles[0] == pytest.approx(0.8 / (11 + 5 * 0.8))
     gt = np.zeros_like(h)
     gt[0, 0, 0:8] = 1.0  # 8 cells, 6 shared with H (12 cells)
     mg = evaluate.heuristic_metrics(h, occ, s, g, gt)
-    assert mg["iou"][0] == pytest.approx(6 / 14) and mg["dice"][0] == pytest.approx(12 / 20)
+    assert mg.iou[0] == pytest.approx(6 / 14) and mg.dice[0] == pytest.approx(12 / 20)
     with pytest.raises(ValueError, match="must be equal"):
         evaluate.heuristic_metrics(h[:, :4], occ, s, g)
 
@@ -44,19 +48,19 @@ def test_speedup_statistic():
     new = rng.uniform(100, 1000, (16, 40))
     key, T = jax.random.key(0), 4000
     sp = evaluate.speedup(3 * new, new, key, T)
-    assert sp["median"] == pytest.approx(3) and sp["ci95"] == pytest.approx([3, 3])
-    assert sp["problems"] == 40 and sp["maps"] == 40 and sp["runs"] == 640
+    assert sp.median == pytest.approx(3) and sp.ci95 == pytest.approx([3, 3])
+    assert sp.problems == 40 and sp.maps == 40 and sp.runs == 640
     base = new * rng.uniform(1, 3.9, (1, 40))
     sp = evaluate.speedup(base, new, key, T)
-    assert sp["ci95"][0] <= sp["median"] <= sp["ci95"][1] and 1 < sp["median"] < 3.9
+    assert sp.ci95[0] <= sp.median <= sp.ci95[1] and 1 < sp.median < 3.9
     # censored at the budget, not infinite: every problem counts, with its success beside it
     never = np.full((16, 40), np.inf)
     sp = evaluate.speedup(never, never, key, T)
-    assert sp["median"] == 1 and sp["problems"] == 40 and sp["success_base"] == 0
+    assert sp.median == 1 and sp.problems == 40 and sp.success_base == 0
     sp = evaluate.speedup(never, new, key, T)
-    assert np.isfinite(sp["median"]) and sp["median"] == pytest.approx(
+    assert np.isfinite(sp.median) and sp.median == pytest.approx(
         np.median(T / new.mean(0)))
-    assert sp["success_base"] == 0 and sp["success_new"] == 1
+    assert sp.success_base == 0 and sp.success_new == 1
     with pytest.raises(ValueError, match="must be equal"):
         evaluate.speedup(new[:, :3], new, key, T)
 
@@ -78,14 +82,14 @@ def test_bootstrap_resamples_maps_then_runs():
     new = np.tile(rng.uniform(100, 500, (1, 30)), (8, 1))  # identical runs within a problem
     base = new * rng.uniform(1, 4, (1, 30))
     one_map = stats.speedup(base, new, 4000, np.random.default_rng(0), map_id_B=np.zeros(30))
-    assert one_map["maps"] == 1 and one_map["ci95"][0] == one_map["ci95"][1] == one_map["median"]
+    assert one_map.maps == 1 and one_map.ci95[0] == one_map.ci95[1] == one_map.median
     many = stats.speedup(base, new, 4000, np.random.default_rng(0))
-    assert many["ci95"][0] < many["median"] < many["ci95"][1]
+    assert many.ci95[0] < many.median < many.ci95[1]
     # pairs are kept: run k of both methods is resampled together, so two methods with the
     # same runs give exactly 1 in every resample
     twin = rng.uniform(100, 500, (8, 30))
     exact = stats.speedup(twin, twin.copy(), 4000, np.random.default_rng(0))
-    assert exact["ci95"] == [1.0, 1.0] and exact["median"] == 1.0
+    assert exact.ci95 == (1.0, 1.0) and exact.median == 1.0
 
 
 def test_map_ids_name_layouts():
@@ -108,14 +112,15 @@ def test_planning_with_an_oracle_heuristic():
     rrt = evaluate.planning_runs(occ, s, g, None, opt, "rrt_star", cfg, key)
     hr = evaluate.planning_runs(occ, s, g, oracle.astype(np.float32), opt, "hrrt_star", cfg, key)
     for r in (rrt, hr):
-        assert r["first_iter"].shape == r["hit_1.05"].shape == (4, 2)
-        ok = r["success"]
-        assert ok.mean() > 0.5 and np.all(np.isfinite(r["first_iter"][ok]))
-        assert np.all((r["final_cost"] >= opt - 1e-3)[ok])  # never below the exact optimum
-        assert np.all(r["hit_1.01"] >= r["hit_1.05"]) and np.all(r["hit_1.05"] >= r["hit_1.1"])
-        assert np.all(r["hit_1.1"] >= r["first_iter"])
+        assert r.first_iter.shape == r.near_optimal.shape == (4, 2)
+        ok = r.success
+        assert ok.mean() > 0.5 and np.all(np.isfinite(r.first_iter[ok]))
+        assert np.all((r.final_cost >= opt - 1e-3)[ok])  # never below the exact optimum
+        assert np.all(r.hit_at(1.01) >= r.near_optimal)
+        assert np.all(r.near_optimal >= r.hit_at(1.1)) and np.all(r.hit_at(1.1) >= r.first_iter)
+        assert r.iter_s.shape == (2,) and np.all(r.iter_s > 0)
     # the narrow corridor round the wall is where the optimum lies: sampling it is faster
-    assert np.median(hr["hit_1.05"]) < np.median(rrt["hit_1.05"])
+    assert np.median(hr.near_optimal) < np.median(rrt.near_optimal)
 
 
 def test_ompl_runs_on_the_oracle_problems():
@@ -127,12 +132,12 @@ def test_ompl_runs_on_the_oracle_problems():
     opt = evaluate.optimal_costs(occ, s, g)
     cfg = evaluate.EvalConfig(seeds=2, iterations=1000, ompl_record_every=20)
     r = evaluate.ompl_runs(occ, s, g, opt, cfg, seed=3)
-    assert r["first_iter"].shape == r["hit_1.05"].shape == r["success"].shape == (2, 2)
-    ok = r["success"]
-    assert ok.all() and np.all(r["final_cost"] >= opt - 1e-3)  # never below the optimum
-    hit = r["hit_1.05"]
-    assert np.all(hit >= r["first_iter"]) and np.all(hit[np.isfinite(hit)] % 20 == 0)
-    assert np.all(r["hit_1.01"] >= r["hit_1.05"])
+    assert r.first_iter.shape == r.near_optimal.shape == r.success.shape == (2, 2)
+    ok = r.success
+    assert ok.all() and np.all(r.final_cost >= opt - 1e-3)  # never below the optimum
+    hit = r.near_optimal
+    assert np.all(hit >= r.first_iter) and np.all(hit[np.isfinite(hit)] % 20 == 0)
+    assert np.all(r.hit_at(1.01) >= r.near_optimal)
 
 
 def test_spread_over_maps_and_gain_ratio():
@@ -154,7 +159,7 @@ def test_eval_config_is_checked():
 
 def test_an_empty_set_has_no_speedup():
     sp = stats.speedup(np.zeros((4, 0)), np.zeros((4, 0)), 100, np.random.default_rng(0))
-    assert sp["median"] is None and sp["problems"] == 0 and sp["success_new"] is None
+    assert sp.median is None and sp.problems == 0 and sp.success_new is None
 
 
 def test_mpd_sample_has_no_layout_twice(tmp_path):
@@ -167,6 +172,71 @@ def test_mpd_sample_has_no_layout_twice(tmp_path):
         pytest.skip(f"{mpd}: the MPD maps are not on this machine")
     (tmp_path / "alternating_gaps.npz").symlink_to(mpd / "alternating_gaps.npz")
     s = eval_suite.mpd_sets(tmp_path, 32, jax.random.key(0))["mpd/alternating_gaps"]
-    hashes = [data.layout_hash(o) for o in s["occ"]]
+    hashes = [data.layout_hash(o) for o in s.occ]
     assert len(hashes) == len(set(hashes)) == 18  # the file's 100 test maps hold 18 layouts
-    assert s["oracle"].shape == (18, 64, 64) and s["oracle"].max() == 1.0
+    assert s.oracle.shape == (18, 64, 64) and s.oracle.max() == 1.0
+
+
+def _runs(first_SxB, near_SxB, iter_s_B):
+    S, B = first_SxB.shape
+    hit = np.stack([near_SxB, near_SxB, first_SxB], -1)  # within 1 %, 5 %, 10 %
+    return Runs(first_iter=first_SxB, first_cost=np.ones((S, B)), final_cost=np.ones((S, B)),
+                success=np.ones((S, B), bool), hit=hit, iter_s=iter_s_B)
+
+
+def _set_result(rng, B, S=3):
+    sc = Scores(**{f: rng.uniform(size=B) for f in ("mass_on_obstacles", "area_ratio", "iou")},
+                **{f: rng.uniform(size=B) > 0.5 for f in ("safe", "connected", "connected_8",
+                                                          "safe_and_connected")})
+    runs = {m: _runs(rng.uniform(1, 900, (S, B)), rng.uniform(100, 1100, (S, B)),
+                     np.full(B, 1e-5)) for m in ("rrt_star", "hrrt_star")}
+    return SetResult(scores=sc, opt_cost=rng.uniform(10, 50, B), map_id=np.arange(B) // 2,
+                     runs=runs, infer_s=np.full(B, 1e-3), infer1_s=np.full(B, 2e-3))
+
+
+def test_set_results_split_and_join_along_the_problem_axis():
+    rng = np.random.default_rng(0)
+    r = _set_result(rng, 6)
+    a, b = r.take(np.arange(4)), r.take(np.arange(4, 6))
+    j = SetResult.concat([a, b])
+    leaves = lambda x: jax.tree.leaves(x)  # noqa: E731
+    for x, y in zip(leaves(j.replace(map_id=r.map_id)), leaves(r), strict=True):
+        np.testing.assert_array_equal(x, y)
+    # map ids of two sets stay apart: a map of one set is not a map of the other
+    assert len(np.unique(j.map_id)) == len(np.unique(a.map_id)) + len(np.unique(b.map_id))
+    assert r.runs["hrrt_star"].take([1]).near_optimal.shape == (3, 1)
+    with pytest.raises(ValueError, match="record"):
+        r.runs["rrt_star"].hit_at(1.5)
+
+
+def test_timing_adds_up_and_summaries_are_json():
+    """Planner time to a target is the restricted mean x seconds per iteration; net time saved
+    is RRT*'s less HRRT*'s less the model's batch-1 time (a hand computation)."""
+    rng = np.random.default_rng(1)
+    r = _set_result(rng, 5)
+    T = 1000
+    t = evaluate.timing_summary(r, T)
+    rm = lambda x: stats.restricted_mean(x, T) * 1e-5  # noqa: E731
+    rrt, hr = r.runs["rrt_star"], r.runs["hrrt_star"]
+    want = rm(rrt.near_optimal) - rm(hr.near_optimal) - 2e-3
+    assert t.net_saved_near_optimal_s == pytest.approx(want.mean())
+    assert t.net_positive_near_optimal == pytest.approx((want > 0).mean())
+    assert t.rrt_first_s == pytest.approx(rm(rrt.first_iter).mean())
+    assert t.iteration_us == pytest.approx({"rrt_star": 10.0, "hrrt_star": 10.0})
+    summ = evaluate.summarise(r, jax.random.key(0), evaluate.EvalConfig(iterations=T, n_boot=50))
+    js = to_json(summ)
+    assert json.loads(json.dumps(js, allow_nan=False)) == js
+    assert js["near_optimal_speedup"] == js["methods"]["hrrt_star"]["near_optimal_speedup"]
+    assert "first_solution_speedup" not in js["methods"]["rrt_star"]  # None fields left out
+    assert js["maps"] == 3 and js["problems"] == 5 and js["runs"] == 15
+    assert to_json({"a": np.inf, "b": -np.inf, "c": np.nan, "d": np.float32(2)}) == {
+        "a": "inf", "b": "-inf", "c": None, "d": 2.0}
+
+
+def test_timed_leaves_compilation_out():
+    f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) @ x.T, axis=0))
+    x = jnp.ones((96, 96))
+    _, run1, comp1 = timing.timed(f, x)
+    _, run2, comp2 = timing.timed(f, x)
+    assert comp1 > 0 and comp2 == 0  # the second call compiles nothing
+    assert run1 >= 0 and run2 >= 0
