@@ -24,9 +24,8 @@ split_cpu_into_devices()  # before jax loads: plan_batch shards the problems ove
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import data, eval_suite, evaluate, train, train_loop  # noqa: E402
-from rgm_jax.io_utils import write_json_atomic  # noqa: E402
-from rgm_jax.results import to_json  # noqa: E402
+from rgm_jax import data, eval_suite, evaluate, infer, train, train_loop  # noqa: E402
+from rgm_jax.io_utils import to_json, write_json_atomic  # noqa: E402
 
 VARIANTS = {  # name -> (model overrides, hyper overrides, ground truth)
     "small as configured (T=3, D1 + D2, rrt50)": ({}, {}, "rrt50"),
@@ -86,7 +85,7 @@ def main() -> None:
             hyper = dataclasses.replace(train.HYPER_PRESETS["small"], **h_over)
             res = train_loop.fit(run, model, hyper, d_dir, tmp / name.replace(" ", "_"),
                                  progress=False)
-            h = evaluate.predict(res["state"], occ_m, start, goal, k_pred,
+            h = infer.predict(res["state"], occ_m, start, goal, k_pred,
                                  disk_radius=run.disk_radius)[-1]
             met = evaluate.heuristic_metrics(h, occ_m, start, goal, gt, ecfg.threshold)
             hr = evaluate.planning_runs(occ, start, goal, h, opt, "hrrt_star", ecfg, k_plan)

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -25,7 +23,7 @@ split_cpu_into_devices()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import data, ground_truth, maps, problems  # noqa: E402
+from rgm_jax import data, ground_truth, machine, maps, problems  # noqa: E402
 from rgm_jax.io_utils import write_json_atomic  # noqa: E402
 
 
@@ -104,13 +102,11 @@ def main(argv=None) -> None:
             note="paper extrapolated from the measured rrt50 rate at 201 x 201 (ground truth "
             "dominates the build); small measured end to end",
         )
-    res["machine"] = dict(platform=platform.platform(), cores=len(os.sched_getaffinity(0)),
-                          jax=jax.__version__, devices=len(jax.devices()),
-                          backend=jax.default_backend())
+    res["machine"] = machine.describe()
     a.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(a.out / "data_bench.json", res)
     lines = ["# Dataset pipeline speed", "",
-             f"Machine: {res['machine']}", "",
+             f"Machine: {machine.one_line(res['machine'])}", "",
              "| preset | plan res | rrt50 problems/s | corridor problems/s | runs x budget |",
              "|---|---:|---:|---:|---:|"]
     for name in ("small", "paper"):

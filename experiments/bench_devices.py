@@ -19,11 +19,12 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from rgm_jax import machine  # stdlib only until describe() is called
 
 HERE = Path(__file__).parent
 
@@ -111,7 +112,7 @@ def write_md(path: Path, d: dict) -> None:
     base = d["runs"][0]
     lines = [
         "# Data-parallel scaling on forced host devices (a CPU simulation)", "",
-        f"{d['machine']}; {d['date']}. Each row is a process with "
+        f"{machine.one_line(d['machine'])}; {d['date']}. Each row is a process with "
         "`--xla_force_host_platform_device_count=n`: n XLA devices sharing the same "
         f"{d['cores']} cores, so this shows the sharded path and its overhead, not n real "
         "accelerators. Train step: the same `guarded_train_step` jitted with the batch "
@@ -170,10 +171,9 @@ def main(argv=None) -> None:
     runs = [sub("--child", n, "--preset", a.preset, "--batch", str(a.batch), "--steps",
                 str(a.steps), n=int(n)) for n in a.devices.split(",")]
     mem = sub("--memory", "--paper-batches", a.paper_batches) if a.paper_batches else []
-    import jax
 
     d = dict(date=datetime.datetime.now().isoformat(timespec="seconds"),
-             machine=f"{platform.processor() or platform.machine()}, jax {jax.__version__}",
+             machine=machine.describe(),
              cores=len(os.sched_getaffinity(0)), preset=a.preset, batch=a.batch,
              steps=a.steps, runs=runs, paper_memory=mem)
     out = Path(a.out)

@@ -23,7 +23,7 @@ split_cpu_into_devices()  # before jax loads: plan_batch shards the problems ove
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import bench, eval_suite, evaluate, stats  # noqa: E402
+from rgm_jax import eval_suite, evaluate, machine, stats  # noqa: E402
 from rgm_jax.io_utils import write_json_atomic, write_text_atomic  # noqa: E402
 
 HERE = Path(__file__).parent
@@ -54,7 +54,7 @@ def main(argv=None) -> None:
         print(fam, rows[fam]["near_optimal"], f"{time.perf_counter() - t0:.0f} s", flush=True)
     res = dict(date=datetime.date.today().isoformat(), split="val", data=str(a.data),
                seeds=a.seeds, iterations=a.iterations, budgets=budgets, families=rows,
-               wall_s=time.perf_counter() - t0, machine=bench.machine_info())
+               wall_s=time.perf_counter() - t0, machine=machine.describe())
     write_json_atomic(a.out / "budget.json", res)
     md = ["# RRT*'s success against the budget (validation split)", "",
           f"{a.seeds} seeds on each of `--per-family` {a.per_family} validation problems a "

@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from rgm_jax import machine  # stdlib only until describe() is called
+
 HERE = Path(__file__).parent
 CONFIGS = {  # name -> extra XLA flags
     "default": "",
@@ -98,7 +100,7 @@ def _worker() -> dict:
 
 def _table(res: dict) -> str:
     lines = ["# float32 against float64: the one-device and the 4-device train step", "",
-             f"Machine: {res['machine']['cpu_model']}, jax {res['machine']['jax_version']}. "
+             f"Machine: {machine.one_line(res['machine'])}. "
              "Tiny preset, batch 8 (the batch of tests/test_sharded.py), 4 forced host devices; "
              "n = 1 batch, 1 seed. Normwise relative error against the float64 one-device step "
              "(whole tree / worst leaf).", "",
@@ -135,9 +137,9 @@ def main(argv=None) -> None:
         res["configs"][cfg] = json.loads(p.stdout.strip().splitlines()[-1])
         print(cfg, "done", flush=True)
 
-    from rgm_jax import bench, io_utils
+    from rgm_jax import io_utils
 
-    res["machine"] = bench.machine_info()
+    res["machine"] = machine.describe()
     a.out.mkdir(parents=True, exist_ok=True)
     io_utils.write_json_atomic(a.out / "f32_equivalence.json", res)
     io_utils.write_text_atomic(a.out / "f32_equivalence.md", _table(res))

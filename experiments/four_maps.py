@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import platform
 from pathlib import Path
 
 from rgm_jax.distributed import split_cpu_into_devices
@@ -25,9 +24,9 @@ split_cpu_into_devices()  # before jax loads: plan_batch shards the problems ove
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, viz  # noqa: E402
-from rgm_jax.io_utils import write_json_atomic  # noqa: E402
-from rgm_jax.results import ProblemSet, to_json  # noqa: E402
+from rgm_jax import checkpoint, eval_suite, evaluate, machine, viz  # noqa: E402
+from rgm_jax.io_utils import to_json, write_json_atomic  # noqa: E402
+from rgm_jax.results import ProblemSet  # noqa: E402
 
 FAMILIES = ("bugtrap", "gaps", "forest", "maze")
 # (name in four_maps.json, the runs' [S, B] array)
@@ -85,7 +84,7 @@ def main() -> None:
         )
     out = Path(a.out)
     summ = dict(date=datetime.datetime.now().isoformat(timespec="seconds"),
-                machine=f"{platform.machine()} CPU, {jax.device_count()} device(s)",
+                machine=machine.describe(),
                 checkpoint=dict(path=a.checkpoint, step=meta["step"]), runs=a.runs,
                 iterations=a.iterations, heuristic_prob=cfg.heuristic_prob, problems=rows)
     summ = to_json(summ)

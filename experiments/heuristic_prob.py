@@ -1,14 +1,16 @@
 """How often should HRRT* sample the heuristic? A sweep the paper leaves as future work.
 
-On the first ``--per-family`` test problems of every family of the dataset, HRRT* with the
+On ``--per-family`` problems of every family of the dataset's ``--split`` (val: this is a
+choice), HRRT* with the
 ``small`` checkpoint's heuristic at each ``heuristic_prob`` (the probability of a heuristic
 sample; the paper's P_h = 1 - heuristic_prob), against RRT* on the same seeds: the median
 speedups (iterations to the first solution, to within 5 % of the optimum) over all problems
 and the share of runs within 5 % at the budget. One more row per ``--masked`` probability:
 the same heuristic with its obstacle cells zeroed (free at inference: the planner has the map),
-so no heuristic sample is wasted inside an obstacle. Writes results/heuristic_prob.{json,md}.
+so no heuristic sample is wasted inside an obstacle. Writes results/heuristic_prob.{json,md},
+with the value ``choose`` picks.
 
-    python experiments/heuristic_prob.py --data data/small
+    python experiments/heuristic_prob.py --data data/small_v2_corridor --split val
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rgm_jax import checkpoint, eval_suite, evaluate, ground_truth  # noqa: E402
-from rgm_jax.io_utils import write_json_atomic  # noqa: E402
-from rgm_jax.results import ProblemSet, to_json  # noqa: E402
+from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
+from rgm_jax.results import ProblemSet  # noqa: E402
 
 
 def main() -> None:
@@ -71,22 +73,46 @@ def main() -> None:
             within_5pct=float(np.isfinite(r.near_optimal).mean()),
         )
         print(name, rows[name])
-    summ = to_json(dict(problems=int(len(occ)), seeds=a.seeds, split=a.split,
+    summ = to_json(dict(problems=int(len(occ)), seeds=a.seeds, split=a.split, data=str(a.data),
                         iterations=a.iterations, checkpoint_step=meta["step"],
                         rrt_star_within_5pct=float(np.isfinite(base.near_optimal).mean()),
                         sweep=rows))
     out = Path(a.out)
     write_json_atomic(out / "heuristic_prob.json", summ)
-    md = [f"{summ['problems']} {a.split} problems (every family), {a.seeds} seeds, {a.iterations} "
-          f"iterations. RRT* reached 5 % of the optimum in "
-          f"{summ['rrt_star_within_5pct']:.0%} of its runs.", "",
-          "| heuristic_prob | first-solution speedup | within-5 % speedup | runs within 5 % |",
-          "| --- | --- | --- | --- |"]
-    for p, r in summ["sweep"].items():
-        md.append(f"| {p} | {eval_suite.fmt_speedup(r['first_solution_speedup'])} | "
-                  f"{eval_suite.fmt_speedup(r['near_optimal_speedup'])} | {r['within_5pct']:.0%} |")
-    (out / "heuristic_prob.md").write_text("\n".join(md) + "\n")
+    write_text_atomic(out / "heuristic_prob.md", markdown(summ))
 
+
+# The rule, set when the first validation sweep showed that a higher heuristic_prob buys
+# larger median speedups with fewer runs reaching their target: keep first-path success
+# within this much of RRT*'s (a heuristic that makes planning fail is a regression).
+FIRST_PATH_TOL = 0.02
+
+
+def choose(summ: dict, tol: float = FIRST_PATH_TOL) -> str:
+    """The largest plain (unmasked) heuristic_prob whose first-path success at the budget is
+    at most ``tol`` below RRT*'s."""
+    ok = [(float(p), p) for p, r in summ["sweep"].items() if "masked" not in p
+          and r["first_solution_speedup"]["success_new"]
+          >= r["first_solution_speedup"]["success_base"] - tol]
+    return max(ok)[1] if ok else "none"
+
+
+def markdown(summ: dict) -> str:
+    sw = summ["sweep"]
+    base = next(iter(sw.values()))["first_solution_speedup"]["success_base"]
+    md = [f"{summ['problems']} {summ.get('split', 'test')} problems (every family), "
+          f"{summ['seeds']} seeds, {summ['iterations']} iterations. RRT*'s success at the "
+          f"budget: first path {base:.1%}, within 5 % {summ['rrt_star_within_5pct']:.1%}. "
+          f"Chosen: **{choose(summ)}**, the largest heuristic_prob whose first-path success "
+          f"stays within {FIRST_PATH_TOL * 100:.0f} points of RRT*'s.", "",
+          "| heuristic_prob | first-solution speedup | within-5 % speedup | success first | "
+          "success 5 % |", "| --- | --- | --- | --- | --- |"]
+    for p, r in sw.items():
+        md.append(f"| {p} | {eval_suite.fmt_speedup(r['first_solution_speedup'])} | "
+                  f"{eval_suite.fmt_speedup(r['near_optimal_speedup'])} | "
+                  f"{r['first_solution_speedup']['success_new']:.1%} | "
+                  f"{r['near_optimal_speedup']['success_new']:.1%} |")
+    return "\n".join(md) + "\n"
 
 if __name__ == "__main__":
     main()

@@ -16,13 +16,12 @@ import argparse
 import dataclasses
 import datetime
 import json
-import platform
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from rgm_jax import data, train, train_loop
+from rgm_jax import data, machine, train, train_loop
 from rgm_jax.io_utils import write_json_atomic
 
 # name -> (saturating, Hyper overrides)
@@ -78,8 +77,8 @@ def main() -> None:
                               d2_fake=float(np.mean([r["d2_fake"] for r in last]))),
         )
         print(name, rows[name]["eval"][-1])
-    out = dict(date=datetime.date.today().isoformat(), machine=platform.processor() or
-               platform.machine(), data=str(a.data), steps=a.steps, batch=run.batch_size,
+    out = dict(date=datetime.date.today().isoformat(), machine=machine.describe(),
+               data=str(a.data), held_out=held_out, steps=a.steps, batch=run.batch_size,
                all_free_iou=floor, variants=rows)
     Path(a.out).mkdir(parents=True, exist_ok=True)
     write_json_atomic(Path(a.out) / "loss_choice.json", out)

@@ -15,8 +15,8 @@ RES = HERE / "results"
 # (title, command, table file, figures, what the table shows)
 SECTIONS = [
     ("Does the learned heuristic make RRT* faster? Seen, unseen and MPD families",
-     "rgm-jax eval --run checkpoints/small --data data/small --mpd ../shared/data/mpd "
-     "--per-family 16 --out experiments/results", "eval.md", [],
+     "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
+     "../shared/data/mpd --per-family 32 --seeds 3 --out experiments/results", "eval.md", [],
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
@@ -54,6 +54,9 @@ SECTIONS = [
      "The 4-device and the 1-device train step, each in float32 and float64, against the "
      "float64 1-device step; docs/model.md explains the columns."),
     ("Planner speed", "python experiments/bench_planner.py", "bench.md", [], ""),
+    ("Exact geometry speed", "python experiments/bench_geometry.py", "geometry_bench.md", [],
+     "The numpy/scipy geometry the evaluation and the ground truth use (the tests once "
+     "asserted these times; speed belongs here)."),
     ("Dataset pipeline speed", "python experiments/bench_data.py", "data_bench.md",
      ["map_families.png", "ground_truth.png"], ""),
 ]

@@ -17,11 +17,9 @@ The map generators here are small stand-ins that a data module will replace.
 
 from __future__ import annotations
 
-import datetime
 import json
 import math
 import os
-import platform
 import resource
 import sys
 import time
@@ -33,7 +31,9 @@ import numpy as np
 import scipy.ndimage
 from tqdm import tqdm
 
+from rgm_jax import machine
 from rgm_jax.geometry import optimal_cost, segments_free_np
+from rgm_jax.io_utils import to_json
 from rgm_jax.planner import PlannerConfig, plan_batch, plan_batch_jit
 from rgm_jax.planner.reference import rrt_star_numpy
 
@@ -175,40 +175,6 @@ def bench_problems(n_problems: int, seed: int = 0):
 # ---------------------------------------------------------------------------------------------
 
 
-def machine_info() -> dict:
-    cpu_model = None
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu_model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    dev = jax.devices()
-    try:
-        from rgm_jax.planner.ompl_peer import ompl_version
-
-        ov = ompl_version()
-    except Exception:
-        ov = None
-    return dict(
-        platform=platform.platform(),
-        python=platform.python_version(),
-        cpu_model=cpu_model or platform.processor(),
-        cpu_count=os.cpu_count(),
-        cpu_affinity=len(os.sched_getaffinity(0)),
-        jax_version=jax.__version__,
-        numpy_version=np.__version__,
-        ompl_version=ov,
-        backend=jax.default_backend(),
-        device_kind=dev[0].device_kind,
-        device_count=len(dev),
-        devices=[str(d) for d in dev],
-        load_avg_1_5_15=list(os.getloadavg()),
-        date_utc=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-    )
-
-
 def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
@@ -231,21 +197,6 @@ def _med(x) -> float:
 
 def _ratio(cost, opt) -> np.ndarray:
     return np.asarray(cost, np.float64) / np.asarray(opt, np.float64)
-
-
-def _clean(x):
-    """JSON-safe: numpy to Python, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, np.generic):
-        return _clean(x.item())
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _checkpoints(iterations: int, record_every: int) -> list[int]:
@@ -656,7 +607,7 @@ def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
     bar.close()
     goal_B = "64" if "64" in jnp_res else None
     out = dict(
-        machine=machine_info(),
+        machine=machine.describe(),
         quick=quick,
         seed=seed,
         settings=dict(
@@ -695,7 +646,7 @@ def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
         gpu_note=GPU_NOTE,
         total_wall_s=time.perf_counter() - t_all,
     )
-    out = _clean(out)
+    out = to_json(out)
     (out_dir / "bench.json").write_text(json.dumps(out, indent=1) + "\n")
     (out_dir / "bench.md").write_text(render_markdown(out))
     return out

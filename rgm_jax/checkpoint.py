@@ -44,8 +44,7 @@ def _to_tree(state: TrainState, optimizer: bool = True) -> dict:
 
 
 def _abstract_tree(config: ModelConfig, hyper: Hyper) -> tuple[TrainState, dict]:
-    like = jax.eval_shape(lambda k: train._init_state(k, config, hyper.as_arrays()),
-                          jax.random.key(0))
+    like = jax.eval_shape(lambda k: train.init_state(k, config, hyper), jax.random.key(0))
     raw = like.replace(key=jax.eval_shape(jax.random.key_data, like.key))
     return like, serialization.to_state_dict(raw)
 
@@ -53,7 +52,7 @@ def _abstract_tree(config: ModelConfig, hyper: Hyper) -> tuple[TrainState, dict]
 def _from_tree(tree: dict, config: ModelConfig, hyper: Hyper) -> TrainState:
     like, _ = _abstract_tree(config, hyper)
     if _OPT[0] not in tree:  # saved without optimizer states: Adam restarts from zero moments
-        adam = train._adam(hyper.as_arrays())
+        adam = train.optimizer(hyper.as_arrays())
         tree = {**tree, **{k: serialization.to_state_dict(adam.init(tree[k[:-4] + "_params"]))
                            for k in _OPT}}
     st = serialization.from_state_dict(like, tree)

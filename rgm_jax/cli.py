@@ -69,7 +69,7 @@ def cmd_plan(a: argparse.Namespace) -> int:
     import jax
 
     from rgm_jax import geometry, mapio, viz
-    from rgm_jax.io_utils import json_float, write_json_atomic
+    from rgm_jax.io_utils import write_json_atomic
     from rgm_jax.planner import PlannerConfig, plan
 
     occ = mapio.load_map(a.map)
@@ -96,14 +96,14 @@ def cmd_plan(a: argparse.Namespace) -> int:
     path = np.asarray(res.path[:L], np.float64)
     summary = {
         "success": bool(res.success),
-        "cost": json_float(res.cost),
+        "cost": float(res.cost),
         "path": path.round(6).tolist(),
         "first_solution_iter": int(res.first_iter) if res.first_iter >= 0 else None,
-        "first_solution_cost": json_float(res.first_cost),
+        "first_solution_cost": float(res.first_cost),
         "iterations": cfg.iterations,
         "nodes": int(res.nodes),
         "collision_checks": int(res.n_checks),
-        "optimal_cost": json_float(opt) if opt is not None else None,
+        "optimal_cost": float(opt) if opt is not None else None,
         "map": str(a.map),
         "start": list(a.start),
         "goal": list(a.goal),
@@ -266,9 +266,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     import jax
 
-    from rgm_jax import checkpoint, eval_suite, evaluate
-    from rgm_jax.io_utils import write_json_atomic, write_text_atomic
-    from rgm_jax.results import to_json
+    from rgm_jax import checkpoint, eval_suite, evaluate, machine
+    from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic
 
     t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
@@ -291,11 +290,9 @@ def cmd_eval(a: argparse.Namespace) -> int:
     radius = checkpoint.disk_radius(meta)
     summ, raw = eval_suite.run(state, sets, cfg, disk_radius=radius,
                                progress=not a.no_progress)
-    from rgm_jax.bench import machine_info
-
     summ = summ.replace(checkpoint=dict(path=str(a.checkpoint), step=meta["step"],
                                         model=meta["model"]["name"]),
-                        machine=machine_info(), wall_s=time.perf_counter() - t0)
+                        machine=machine.describe(), wall_s=time.perf_counter() - t0)
     out = Path(a.out)
     write_json_atomic(out / "eval.json", to_json(summ))
     write_text_atomic(out / "eval.md", eval_suite.markdown(summ))

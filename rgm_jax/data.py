@@ -31,6 +31,7 @@ import numpy as np
 
 from rgm_jax import ground_truth, maps, problems
 from rgm_jax.ground_truth import GroundTruthConfig
+from rgm_jax.infer import state_images
 from rgm_jax.io_utils import sha256, write_json_atomic
 from rgm_jax.problems import ProblemConfig
 
@@ -345,18 +346,6 @@ def load(root: str | os.PathLike, split: str = "train", families=None) -> dict:
     out = {k: np.concatenate(v) for k, v in parts.items()}
     out["scale"] = np.float32(man["resolution"]["model"] / man["resolution"]["plan"])
     return out
-
-
-def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
-    """Start and goal as disks of ``radius`` cells: float32 ``[B, size, size, 2]``."""
-    c = np.arange(size, dtype=np.float32) + 0.5  # cell centres
-    out = []
-    for p in (np.asarray(start_Bx2, np.float32), np.asarray(goal_Bx2, np.float32)):
-        d2 = (c[None, None, :] - p[:, 0, None, None]) ** 2 + (
-            c[None, :, None] - p[:, 1, None, None]
-        ) ** 2
-        out.append((d2 <= radius * radius).astype(np.float32))
-    return np.stack(out, axis=-1)
 
 
 def batches(data: dict, key: jax.Array, batch_size: int, *, disk_radius: float = 2.0,

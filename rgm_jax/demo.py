@@ -14,16 +14,15 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import platform
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
-from rgm_jax import data, eval_suite, evaluate, maps
-from rgm_jax.io_utils import write_json_atomic, write_text_atomic
-from rgm_jax.results import SetResult, to_json
+from rgm_jax import data, eval_suite, evaluate, machine, maps
+from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic
+from rgm_jax.results import SetResult
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "small"
 METHODS = ("rrt_star", "hrrt_star", "hrrt_star_oracle")
@@ -135,7 +134,7 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     times["figures_s"] = time.perf_counter() - t0
     summary = to_json(dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"),
-        machine=f"{platform.machine()} {jax.default_backend()}, {jax.device_count()} device(s)",
+        machine=machine.describe(),
         model=source, step=meta["step"], families=fams, problems=len(res),
         config=dataclasses.asdict(cfg) | dict(heuristic_prob=ecfg.heuristic_prob),
         all=summ.groups["unseen"], per_family=summ.families, times=times, figures=figures))
@@ -180,7 +179,7 @@ def report(s: dict) -> str:
     fs = lambda m, f: eval_suite.fmt_speedup(a["methods"][m].get(f))  # noqa: E731
     lines = [
         "# rgm-jax demo", "",
-        f"{s['date']}, {s['machine']}. Model: {s['model']}.", "",
+        f"{s['date']}, {machine.one_line(s['machine'])}. Model: {s['model']}.", "",
         f"{s['problems']} test problems of the families the model never trained on "
         f"({', '.join(s['families'])}), {c['seeds']} seeds each, {c['iterations']} iterations; "
         f"HRRT* samples the heuristic with probability {c['heuristic_prob']}. Runs that miss the "

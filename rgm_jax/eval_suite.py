@@ -16,8 +16,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import data, evaluate, ground_truth, mapio, problems, stats
-from rgm_jax.results import EvalSummary, ProblemSet, SetResult, to_json
+from rgm_jax import data, evaluate, ground_truth, machine, mapio, problems, stats
+from rgm_jax.io_utils import to_json
+from rgm_jax.results import EvalSummary, ProblemSet, SetResult
 
 
 def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, ProblemSet]:
@@ -231,10 +232,8 @@ def markdown(summ) -> str:
     sources = dict.fromkeys(r.get("source") for r in summ["families"].values())
     lines += ["Problems from: " + "; ".join(f"`{s}`" for s in sources if s) + ".", ""]
     if summ.get("wall_s") is not None and summ.get("machine"):
-        mc = summ["machine"]
         lines += [f"The whole evaluation took {summ['wall_s'] / 60:.1f} min on "
-                  f"{mc.get('cpu_model')} ({mc.get('cpu_affinity')} cores, "
-                  f"{mc.get('backend')}).", ""]
+                  f"{machine.one_line(summ['machine'])}.", ""]
     for title, rows in (("Groups", summ["groups"]), ("Families", summ["families"])):
         lines += [f"## {title}", "", "| set | maps | problems | runs | safe | connected | "
                   "safe & conn. | IoU GT / corridor | HRRT* first | HRRT* 5 % | "

@@ -37,7 +37,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from rgm_jax import data, geometry, ground_truth, stats, timing, train
+from rgm_jax import data, geometry, ground_truth, infer, stats, timing, train
 from rgm_jax.planner import PlannerConfig, plan_batch
 from rgm_jax.results import (
     ByDifficulty,
@@ -80,25 +80,6 @@ class EvalConfig:
         if self.seeds < 1 or self.ompl_problems < 0 or self.iterations % self.ompl_record_every:
             raise ValueError("EvalConfig: seeds >= 1, ompl_problems >= 0, and iterations a "
                              "multiple of ompl_record_every")
-
-
-def predict(state: train.TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
-            disk_radius: float = 2.0, batch: int = 64) -> np.ndarray:
-    """The generator's T outputs ``[T, B, s, s]`` (eval-mode BatchNorm) for maps at the model's
-    resolution, start and goal in model cells."""
-    s = state.config.size
-    occ = np.asarray(maps_BxSxS)
-    if occ.shape[1:] != (s, s):
-        raise ValueError(f"maps_BxSxS must be [B, {s}, {s}] for this model, got {occ.shape}")
-    out = []
-    for i in range(0, len(occ), batch):
-        sl = slice(i, i + batch)
-        q = data.state_images(np.asarray(start_Bx2)[sl], np.asarray(goal_Bx2)[sl], s,
-                              disk_radius)
-        m = occ[sl, ..., None].astype(np.float32)
-        out.append(np.asarray(train.generate(state, m, q, jax.random.fold_in(key, i)))[..., 0])
-    return np.concatenate(out, axis=1)
-
 
 
 def heuristic_metrics(h_BxSxS, occ_BxSxS, start_Bx2, goal_Bx2, gt_BxSxS=None,
@@ -245,8 +226,9 @@ METHODS = {
 def _predict_timed(state, occ_m, st, gl, key, disk_radius: float, repeats: int = 3):
     """The model's outputs for the whole set, and its seconds per problem batched (the set's
     time over B) and one problem at a time (median of ``repeats`` calls on the first)."""
-    h, run_s, _ = timing.timed(predict, state, occ_m, st, gl, key, disk_radius=disk_radius)
-    one = [timing.timed(predict, state, occ_m[:1], st[:1], gl[:1], key,
+    h, run_s, _ = timing.timed(infer.predict, state, occ_m, st, gl, key,
+                               disk_radius=disk_radius)
+    one = [timing.timed(infer.predict, state, occ_m[:1], st[:1], gl[:1], key,
                         disk_radius=disk_radius)[1] for _ in range(repeats)]
     return h, run_s / len(occ_m), float(np.median(one))
 
@@ -263,7 +245,7 @@ def evaluate_problems(state: train.TrainState, problems: ProblemSet, key, *,
     oracle = problems.oracle
     s = state.config.size
     scale = s / occ.shape[-1]
-    occ_m = ground_truth.to_model_res(occ, s) > 0.5
+    occ_m = infer.model_maps(occ, s)
     st, gl = start * scale, goal * scale
     k_pred, k_plan = jax.random.split(key)
     h_T, infer_s, infer1_s = _predict_timed(state, occ_m, st, gl, k_pred, disk_radius)

@@ -30,7 +30,7 @@ class GroundTruthConfig:
 
     method: Literal["rrt50", "corridor"] = "rrt50"
     runs: int = 50
-    iterations: int = 10000  # mazes at 64 x 64: 4000 left 2 of 4 problems below 50 % solved
+    iterations: int = 10000  # mazes at 64 x 64 need it (docs/data.md: fewer left mazes unsolved)
     step_frac: float = 3 / 64
     line_width: float = 1.0
     min_success: float = 0.9

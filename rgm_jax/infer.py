@@ -1,13 +1,54 @@
-"""A trained model's heuristic for a map of any size: resample to the model's input, run the T
-recurrent steps, bring h_T back to the map's cells."""
+"""Inference: from a map, a start and a goal to a trained model's heuristic.
+
+The model's input encoding lives here (``model_maps``: a map area-resampled to the model's
+size; ``state_images``: start and goal as disks), as do its T outputs for a batch
+(``predict``, on the jitted ``train.generate``) and the heuristic for one map of any size
+(``heuristic_for``). Training builds its batches with the same ``state_images``.
+"""
 
 from __future__ import annotations
 
 import jax
 import numpy as np
 
-from rgm_jax import evaluate, ground_truth, problems
-from rgm_jax.train import TrainState
+from rgm_jax import ground_truth, problems
+from rgm_jax.train import TrainState, generate
+
+
+def model_maps(occ_BxHxW, size: int) -> np.ndarray:
+    """Maps ``[B, H, W]`` (True = obstacle) at the model's ``size``: bool ``[B, size, size]``,
+    an obstacle where the area-resampled map is above one half."""
+    occ = np.asarray(occ_BxHxW, bool)
+    return occ if occ.shape[1:] == (size, size) else ground_truth.to_model_res(occ, size) > 0.5
+
+
+def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
+    """Start and goal as disks of ``radius`` cells: float32 ``[B, size, size, 2]``."""
+    c = np.arange(size, dtype=np.float32) + 0.5  # cell centres
+    out = []
+    for p in (np.asarray(start_Bx2, np.float32), np.asarray(goal_Bx2, np.float32)):
+        d2 = (c[None, None, :] - p[:, 0, None, None]) ** 2 + (
+            c[None, :, None] - p[:, 1, None, None]
+        ) ** 2
+        out.append((d2 <= radius * radius).astype(np.float32))
+    return np.stack(out, axis=-1)
+
+
+def predict(state: TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
+            disk_radius: float = 2.0, batch: int = 64) -> np.ndarray:
+    """The generator's T outputs ``[T, B, s, s]`` (eval-mode BatchNorm) for maps at the model's
+    resolution, start and goal in model cells, ``batch`` problems a call."""
+    s = state.config.size
+    occ = np.asarray(maps_BxSxS)
+    if occ.shape[1:] != (s, s):
+        raise ValueError(f"maps_BxSxS must be [B, {s}, {s}] for this model, got {occ.shape}")
+    out = []
+    for i in range(0, len(occ), batch):
+        sl = slice(i, i + batch)
+        q = state_images(np.asarray(start_Bx2)[sl], np.asarray(goal_Bx2)[sl], s, disk_radius)
+        m = occ[sl, ..., None].astype(np.float32)
+        out.append(np.asarray(generate(state, m, q, jax.random.fold_in(key, i)))[..., 0])
+    return np.concatenate(out, axis=1)
 
 
 def heuristic_for(state: TrainState, occ_HxW, start_2, goal_2, key: jax.Array | None = None, *,
@@ -24,11 +65,9 @@ def heuristic_for(state: TrainState, occ_HxW, start_2, goal_2, key: jax.Array | 
     H, W = occ.shape
     size = state.config.size
     scale = np.array([size / W, size / H])
-    occ_m = ground_truth.to_model_res(occ[None], size) > 0.5 if (H, W) != (size, size) \
-        else occ[None]
     key = jax.random.key(0) if key is None else key
-    h = evaluate.predict(state, occ_m, (s_xy * scale)[None], (g_xy * scale)[None], key,
-                         disk_radius=disk_radius)[-1, 0]
+    h = predict(state, model_maps(occ[None], size), (s_xy * scale)[None], (g_xy * scale)[None],
+                key, disk_radius=disk_radius)[-1, 0]
     if (H, W) != (size, size):
         h = np.asarray(jax.image.resize(h, (H, W), "linear"))
     return np.clip(h, 0.0, 1.0).astype(np.float32)

@@ -1,9 +1,12 @@
-"""Writing results so that a killed process never leaves a half-written file."""
+"""Writing results so that a killed process never leaves a half-written file, and the one
+JSON encoding every file of the project uses (``to_json``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -24,15 +27,28 @@ def write_text_atomic(path, text: str) -> None:
         raise
 
 
+def to_json(x):
+    """JSON-ready nested lists, dicts and numbers: numpy scalars and arrays become Python
+    numbers and lists, dataclasses dicts of their fields (a field that is None left out), and
+    non-finite numbers null (JSON has no inf or nan; where a field counts iterations, null
+    means "not within the budget"; docs/formats.md)."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: to_json(getattr(x, f.name)) for f in dataclasses.fields(x)
+                if getattr(x, f.name) is not None}
+    if isinstance(x, dict):
+        return {str(k): to_json(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [to_json(v) for v in x]
+    if hasattr(x, "tolist") and hasattr(x, "dtype"):  # numpy (and jax) arrays and scalars
+        return to_json(x.tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
 def write_json_atomic(path, obj) -> None:
-    """Write JSON (no NaN or inf: see ``json_float``) atomically, as ``write_text_atomic``."""
-    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
-
-
-def json_float(v: float) -> float | None:
-    """JSON has no inf/nan: map them to null."""
-    v = float(v)
-    return v if v == v and abs(v) != float("inf") else None
+    """Write ``to_json(obj)`` atomically, as ``write_text_atomic``."""
+    write_text_atomic(path, json.dumps(to_json(obj), indent=2, allow_nan=False) + "\n")
 
 
 def sha256(path) -> str:

@@ -5,7 +5,7 @@ Per-problem results are ``flax.struct`` dataclasses of numpy arrays whose proble
 last of ``[S, B]`` run arrays and the first of ``[B]`` ones; ``take`` and ``concat`` select and
 join problems along it, so a subset (one family) or a union (a group) is a ``SetResult`` like
 any other and is summarised by the same code. Summaries hold Python numbers and are written
-to JSON by ``to_json`` (the schema of ``eval.json``: ``docs/formats.md``).
+to JSON by ``io_utils.to_json`` (the schema of ``eval.json``: ``docs/formats.md``).
 """
 
 from __future__ import annotations
@@ -274,7 +274,7 @@ class EvalSummary:
     groups: dict[str, SetSummary]
     families: dict[str, SetSummary]
     checkpoint: dict | None = None  # path, step, model name
-    machine: dict | None = None  # where it ran (bench.machine_info)
+    machine: dict | None = None  # where it ran (machine.describe)
     wall_s: float | None = None  # the whole evaluation, loading included
 
 
@@ -286,23 +286,3 @@ def _map_fields(fn, obj):
     """``obj`` with ``fn`` applied to each of its fields (a shallow map that, unlike
     ``jax.tree.map``, also visits None and Python numbers)."""
     return obj.replace(**{f: fn(getattr(obj, f)) for f in _names(type(obj))})
-
-
-def to_json(x):
-    """JSON-ready nested lists, dicts and numbers. Dataclasses become dicts without their None
-    fields; JSON has no inf, so +-inf -> "inf" / "-inf" (a speedup of "inf": only the new
-    method got there) and nan -> null; numpy scalars and arrays -> Python numbers and lists."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {f.name: to_json(getattr(x, f.name)) for f in dataclasses.fields(x)
-                if getattr(x, f.name) is not None}
-    if isinstance(x, dict):
-        return {str(k): to_json(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [to_json(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return to_json(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    return x

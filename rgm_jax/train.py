@@ -176,7 +176,8 @@ def discriminator(cfg: ModelConfig) -> Discriminator:
     )
 
 
-def _adam(hp: Hyper) -> optax.GradientTransformation:
+def optimizer(hp: Hyper) -> optax.GradientTransformation:
+    """Each network's optimizer (Adam's moments; checkpoints rebuild its state with it)."""
     # lr is applied outside (``_apply``), so the state never holds it and it can be vmapped
     return optax.scale_by_adam(b1=hp.b1, b2=hp.b2, eps=hp.eps)
 
@@ -187,7 +188,7 @@ def param_count(tree) -> int:
 
 def init_state(key: jax.Array, config: ModelConfig, hyper: Hyper | None = None) -> TrainState:
     """Fresh params, statistics and optimizer states for ``config``; ``key`` seeds all of it.
-    Jitted (``config`` static): an eager Flax init dispatches op by op, ~10x slower here."""
+    Jitted (``config`` static): an eager Flax init dispatches op by op, far slower."""
     return _init_state_jit(key, config, (hyper or Hyper()).as_arrays())
 
 
@@ -206,7 +207,7 @@ def _init_state(key: jax.Array, config: ModelConfig, hyper: Hyper) -> TrainState
     D = discriminator(config)
     d1v = D.init(k_d1, h, m, train=False)
     d2v = D.init(k_d2, h, q, train=False)
-    opt = _adam(hyper)
+    opt = optimizer(hyper)
     return TrainState(
         g_params=gv["params"],
         g_stats=gv["batch_stats"],
@@ -238,7 +239,7 @@ def init_sweep(key: jax.Array, config: ModelConfig, hypers: Hyper) -> TrainState
 
 
 def _apply(params, grads, opt_state, hp: Hyper, lr):
-    updates, opt_state = _adam(hp).update(grads, opt_state, params)
+    updates, opt_state = optimizer(hp).update(grads, opt_state, params)
     params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
     return params, opt_state
 

@@ -24,7 +24,7 @@ import numpy as np
 from rgm_jax import data as data_lib
 from rgm_jax import train
 from rgm_jax.checkpoint import Checkpoints
-from rgm_jax.io_utils import json_float, write_json_atomic
+from rgm_jax.io_utils import to_json, write_json_atomic
 from rgm_jax.train import Hyper, ModelConfig, TrainState
 
 
@@ -54,7 +54,7 @@ class RunConfig:
 RUN_PRESETS = {
     "tiny": RunConfig(steps=20, batch_size=4, save_every=10, eval_every=10, figure_every=10,
                       eval_problems=8, disk_radius=1.5),
-    # about an hour on a 2-core CPU (0.62 s a step)
+    # sized for an hour of a 2-core CPU (docs/model.md has the step time)
     "small": RunConfig(steps=5000, batch_size=8, save_every=250, eval_every=250,
                        figure_every=500),
     "paper": RunConfig(steps=50_000, batch_size=32, save_every=1000, eval_every=1000,
@@ -157,8 +157,8 @@ def _truncate_metrics(path: Path, step: int) -> None:
 def _record(step: int, kind: str, m: dict) -> dict:
     rec = {"step": step, "kind": kind}
     for k, v in m.items():
-        v = np.asarray(v)
-        rec[k] = json_float(v) if v.ndim == 0 else [json_float(x) for x in v.ravel()]
+        v = np.asarray(v, np.float64)
+        rec[k] = to_json(v if v.ndim == 0 else v.ravel())
     return rec
 
 

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import data, geometry, ground_truth
+from rgm_jax import data, geometry, ground_truth, infer
 from rgm_jax import maps as maps_lib
 
 CFG = data.PRESETS["tiny"]
@@ -168,12 +168,13 @@ def test_batches_resume_at_any_index(built):
 
 
 def test_state_images_are_disks():
-    img = data.state_images(np.array([[4.5, 2.5]]), np.array([[10.0, 10.0]]), 16, 1.0)
+    img = infer.state_images(np.array([[4.5, 2.5]]), np.array([[10.0, 10.0]]), 16, 1.0)
     assert img.shape == (1, 16, 16, 2)
     assert img[0, 2, 4, 0] == 1 and img[0, 2, 6, 0] == 0 and img[0, 2, 4, 1] == 0
     assert img[0, ..., 1].sum() == 4  # the 4 centres within 1 cell of a grid vertex
 
 
+@pytest.mark.slow
 def test_a_build_killed_with_sigkill_then_rerun_equals_an_uninterrupted_one(built, tmp_path):
     import os
     import signal

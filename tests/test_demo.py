@@ -9,6 +9,8 @@ from rgm_jax import demo
 from rgm_jax.cli import main
 from rgm_jax.eval_suite import fmt_speedup
 
+pytestmark = pytest.mark.slow  # the whole demo, end to end
+
 CFG = demo.DemoConfig(preset="tiny", per_family=2, seeds=2, iterations=300, tree_iterations=100,
                       featured=1, train_steps=2)
 

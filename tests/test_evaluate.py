@@ -9,7 +9,8 @@ import pytest
 
 from rgm_jax import evaluate, geometry, stats, timing
 from rgm_jax.eval_suite import spread_over_maps
-from rgm_jax.results import Runs, Scores, SetResult, to_json
+from rgm_jax.io_utils import to_json
+from rgm_jax.results import Runs, Scores, SetResult
 
 
 def _wall_map():
@@ -229,8 +230,10 @@ def test_timing_adds_up_and_summaries_are_json():
     assert js["near_optimal_speedup"] == js["methods"]["hrrt_star"]["near_optimal_speedup"]
     assert "first_solution_speedup" not in js["methods"]["rrt_star"]  # None fields left out
     assert js["maps"] == 3 and js["problems"] == 5 and js["runs"] == 15
-    assert to_json({"a": np.inf, "b": -np.inf, "c": np.nan, "d": np.float32(2)}) == {
-        "a": "inf", "b": "-inf", "c": None, "d": 2.0}
+    # the one encoding of every file: non-finite numbers are null (docs/formats.md)
+    assert to_json({"a": np.inf, "b": -np.inf, "c": np.nan, "d": np.float32(2),
+                    "e": np.arange(2)}) == {"a": None, "b": None, "c": None, "d": 2.0,
+                                           "e": [0, 1]}
 
 
 def test_timed_leaves_compilation_out():

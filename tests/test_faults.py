@@ -8,11 +8,12 @@ import sys
 import time
 
 import numpy as np
-from test_train_loop import _leaves, _lines, _write_dataset
+import pytest
 
 from rgm_jax import checkpoint
 
 STEPS = 40
+KILL_SEED = 20261215
 
 
 def _train_cmd(data, out, *extra):
@@ -30,13 +31,16 @@ def _train_lines(run) -> int:
     return sum('"kind": "train"' in ln for ln in f.read_text().splitlines())
 
 
-def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(tmp_path):
+@pytest.mark.slow  # a subprocess that is killed and resumed
+def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(tmp_path, run_files,
+                                                                            fake_dataset):
     (tmp_path / "data").mkdir()
-    data = _write_dataset(tmp_path / "data")
+    data = fake_dataset(tmp_path / "data")
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     ref = subprocess.Popen(_train_cmd(data, tmp_path / "ref"), env=env,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    kill_after = int(np.random.default_rng(int(time.time())).integers(3, STEPS - 8))
+    # a step drawn from a fixed seed: a failure names it and the same command reproduces it
+    kill_after = int(np.random.default_rng(KILL_SEED).integers(3, STEPS - 8))
     run = tmp_path / "killed"
     victim = subprocess.Popen(_train_cmd(data, run), env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
@@ -56,11 +60,12 @@ def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(tmp_p
     a, _ = checkpoint.load(tmp_path / "ref")
     b, _ = checkpoint.load(run)
     assert int(a.step) == int(b.step) == STEPS
-    assert all(np.array_equal(x, y) for x, y in zip(_leaves(a), _leaves(b), strict=True)), \
-        f"killed after {killed_at} steps"
+    assert all(np.array_equal(x, y) for x, y in zip(run_files.leaves(a), run_files.leaves(b),
+                                                    strict=True)), \
+        f"killed after {killed_at} steps (drawn: {kill_after}, seed {KILL_SEED})"
     for kind in ("train", "eval"):  # the log is the uninterrupted run's, line for line
-        assert _lines(run / "metrics.jsonl", kind) == _lines(tmp_path / "ref" / "metrics.jsonl",
-                                                             kind)
+        assert run_files.lines(run / "metrics.jsonl", kind) == run_files.lines(
+            tmp_path / "ref" / "metrics.jsonl", kind), f"killed after {killed_at} steps"
 
 
 def test_a_torn_last_metrics_line_is_dropped_on_resume(tmp_path):

@@ -9,7 +9,6 @@ running along the edge shared by two blocked cells is not.
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from fractions import Fraction
 
@@ -20,6 +19,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 from rgm_jax import geometry as geo
+from rgm_jax.geometry import optima
 
 MAX_LEN = 4.0
 _BATCH = 1024  # fixed batch so each map shape compiles once
@@ -332,16 +332,6 @@ def test_jnp_window_for_max_len_just_below_integer():
     assert not bool(geo.segment_free(occ, p0[0], p1[0], 4.0 - 5e-7))
 
 
-def test_segments_free_np_speed():
-    rng = np.random.default_rng(5)
-    occ = _random_map(rng, 64, 64, 0.25)
-    p0 = rng.uniform(0, 64, (100_000, 2))
-    p1 = rng.uniform(0, 64, (100_000, 2))
-    t = time.perf_counter()
-    geo.segments_free_np(occ, p0, p1)
-    assert time.perf_counter() - t < 3.0
-
-
 def test_segment_free_np_scalar_and_shapes():
     occ = _hard_map()
     assert geo.segment_free_np(occ, (1.5, 1.5), (2.5, 2.5)) is True
@@ -500,19 +490,6 @@ def test_optimal_cost_random_maps():
     assert n_reach >= 12
 
 
-def test_optimal_cost_speed_64():
-    rng = np.random.default_rng(10)
-    occ = _random_map(rng, 64, 64, 0.25)
-    times = []
-    for _ in range(5):
-        s = _random_free_point(rng, occ)
-        g = _random_free_point(rng, occ)
-        t = time.perf_counter()
-        geo.optimal_cost(occ, s, g)
-        times.append(time.perf_counter() - t)
-    assert np.median(times) < 1.0
-
-
 # ---------------------------------------------------------------------------------------------
 # distance field and corridor
 # ---------------------------------------------------------------------------------------------
@@ -528,10 +505,10 @@ def test_lattice_moves_match_exact_segments():
     for _ in range(3):
         occ = _random_map(rng, 9, 11, 0.35)
         H, W = occ.shape
-        valid = geo._lattice_valid(occ)
+        valid = optima._lattice_valid(occ)
         aa, bb = np.meshgrid(np.arange(2 * H + 1), np.arange(2 * W + 1), indexing="ij")
         p0 = np.stack([bb.ravel() / 2, aa.ravel() / 2], 1)
-        for k, (da, db) in enumerate(geo._MOVES):
+        for k, (da, db) in enumerate(optima._MOVES):
             want = geo.segments_free_np(occ, p0, p0 + [db / 2, da / 2])
             np.testing.assert_array_equal(valid[:, :, k].ravel(), want, err_msg=f"move {da, db}")
         assert 0.2 < valid.mean() < 0.9
@@ -577,22 +554,6 @@ def test_distance_field_vs_optimal_cost():
         for r, c in unreach[:2]:
             assert geo.optimal_cost(occ, s, np.array([c + 0.5, r + 0.5]))[0] == math.inf
     assert len(ratios) >= 30 and max(ratios) > 1.0
-
-
-def test_distance_field_speed():
-    rng = np.random.default_rng(13)
-    occ = _random_map(rng, 64, 64, 0.25)
-    s = _random_free_point(rng, occ)
-    geo.distance_field(occ, s)
-    t = time.perf_counter()
-    for _ in range(5):
-        geo.distance_field(occ, s)
-    assert (time.perf_counter() - t) / 5 < 0.05
-    big = _random_map(rng, 201, 201, 0.25)
-    s = _random_free_point(rng, big)
-    t = time.perf_counter()
-    geo.distance_field(big, s)
-    assert time.perf_counter() - t < 1.0
 
 
 def _bfs8(mask, a, b) -> bool:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rgm_jax import geometry
-from rgm_jax.planner import PlannerConfig, plan, plan_batch, plan_batch_jit, rrt
+from rgm_jax.planner import PlannerConfig, plan, plan_batch, rrt
 from rgm_jax.planner.tree import empty_tree
 
 S = 32  # seeds per map for the statistical tests
@@ -151,13 +151,22 @@ def test_relaxation_and_doubling_agree():
     np.testing.assert_allclose(a.tree.cost, b.tree.cost, rtol=1e-5, atol=1e-4)
 
 
-def test_compiles_once_for_new_problems(rrt_star_runs):
-    before = plan_batch_jit._cache_size()
-    occ = np.roll(OCC, 3, axis=2)
-    start, goal = (START + 3) % W, (GOAL + 3) % W
-    keys = jax.random.split(jax.random.key(7), (S, len(OCC)))
-    plan_batch(occ, start, goal, None, keys, CFG)
-    assert plan_batch_jit._cache_size() == before
+def test_compiles_once_for_new_problems():
+    """New problems of the same shapes reuse the compiled planner: its body traces once
+    (``chex.assert_max_traces`` raises on a second trace)."""
+    import chex
+
+    from rgm_jax.planner import batch
+
+    core = jax.jit(chex.assert_max_traces(batch._core, n=1), static_argnames=("cfg",))
+    cfg = CFG.replace(iterations=100, max_nodes=128)
+    for shift in (0, 3):
+        occ = jnp.asarray(np.roll(OCC, shift, axis=2))
+        start, goal = (START + shift) % W, (GOAL + shift) % W
+        keys = jax.random.split(jax.random.key(shift), (2, len(OCC)))
+        jax.block_until_ready(core(occ, jnp.asarray(start, jnp.float32),
+                                   jnp.asarray(goal, jnp.float32), None, keys,
+                                   jnp.full(len(OCC), jnp.inf), cfg=cfg))
 
 
 def test_every_iteration_keeps_the_tree_exact():

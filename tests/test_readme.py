@@ -4,15 +4,14 @@ import re
 from pathlib import Path
 
 import numpy as np
-from test_train_loop import _write_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_python_snippets_run(tmp_path, monkeypatch):
+def test_readme_python_snippets_run(tmp_path, monkeypatch, fake_dataset):
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
     assert len(blocks) == 3, "train_step, sweep and planner snippets"
-    data_dir = _write_dataset(tmp_path)
+    data_dir = fake_dataset(tmp_path)
     scope = {}
     for i, src in enumerate(blocks):
         src = src.replace('"data/tiny"', repr(str(data_dir)))

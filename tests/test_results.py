@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from rgm_jax import eval_suite
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +30,7 @@ def test_every_result_is_shown_or_marked_not_run():
 def test_eval_speedups_and_safety_in_results_md():
     if not (RES / "eval.json").exists():
         assert "eval.md" not in [p.name for p in RES.iterdir()]
-        return
+        pytest.skip("experiments/results/eval.json: the evaluation has not been run")
     ev = json.loads((RES / "eval.json").read_text())
     assert set(ev["groups"]) == {"seen", "unseen", "mpd"}
     for g, r in ev["groups"].items():
@@ -43,7 +45,7 @@ def test_eval_speedups_and_safety_in_results_md():
 def test_four_map_medians_in_results_md():
     if not (RES / "four_maps.json").exists():
         assert "four_maps.md" not in [p.name for p in RES.iterdir()]
-        return
+        pytest.skip("experiments/results/four_maps.json: the experiment has not been run")
     fm = json.loads((RES / "four_maps.json").read_text())
     assert len(fm["problems"]) == 4 and fm["runs"] >= 100
     for fam, r in fm["problems"].items():
@@ -66,7 +68,7 @@ def test_model_bench_in_results_md():
 
 def test_readme_results_table_is_eval_json():
     if not (RES / "eval.json").exists():
-        return
+        pytest.skip("experiments/results/eval.json: the evaluation has not been run")
     ev = json.loads((RES / "eval.json").read_text())
     readme = (ROOT / "README.md").read_text().splitlines()
     labels = {"seen": "seen families", "unseen": "unseen families", "mpd": "MPD"}

@@ -5,6 +5,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 SCRIPT = textwrap.dedent("""
     import numpy as np, jax
     from rgm_jax.planner import PlannerConfig, plan_batch
@@ -36,6 +38,7 @@ def _on_four_devices(script: str) -> None:
     assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
 
 
+@pytest.mark.slow
 def test_sharded_planning_matches_one_device():
     _on_four_devices(SCRIPT)
 
@@ -136,10 +139,12 @@ TRAIN_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_data_parallel_train_step_matches_one_device():
     _on_four_devices(TRAIN_SCRIPT)
 
 
+@pytest.mark.slow
 def test_two_processes_with_jax_distributed_match_one_device(tmp_path):
     """experiments/multihost_step.py as two processes (CPU, gloo) against one device here."""
     import socket

@@ -30,11 +30,14 @@ def batch():
 
 
 def test_train_step_runs_without_retracing(batch):
+    """The state a step returns feeds the next step without a new trace (dtypes, shapes and
+    static fields round-trip): ``chex.assert_max_traces`` raises on a second trace."""
+    import chex
+
+    step = jax.jit(chex.assert_max_traces(train.guarded_train_step, n=1), donate_argnums=0)
     st = train.init_state(jax.random.key(0), CFG)
-    st, m1 = train.guarded_step_jit(st, batch)
-    n = train.guarded_step_jit._cache_size()
-    st, m2 = train.guarded_step_jit(st, batch)
-    assert train.guarded_step_jit._cache_size() == n
+    st, m1 = step(st, batch)
+    st, m2 = step(st, batch)
     assert int(st.step) == 2
     assert m2["h_mean"].shape == m2["d1_fake_t"].shape == (CFG.T,)
     for k, v in m2.items():

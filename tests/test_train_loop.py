@@ -1,5 +1,6 @@
 """The training run on the tiny preset: resume bit for bit, NaN stop, mismatched data, CLI."""
 
+import dataclasses
 import json
 import shutil
 
@@ -7,80 +8,26 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import checkpoint, data, train, train_loop
+from rgm_jax import checkpoint, data, train_loop
 from rgm_jax.cli import main, resolve_train_config
 
-MODEL = train.PRESETS["tiny"]
-S = MODEL.size
-RUN = train_loop.RunConfig(steps=6, batch_size=4, save_every=3, eval_every=3, figure_every=6,
-                           eval_problems=4, disk_radius=1.5)
-HYPER = train.Hyper(pixel_weight=1.0)
 
-
-def _write_dataset(root, cfg=data.PRESETS["tiny"], P=12):
-    """A dataset in the builder's format without planning: random maps, a straight band from
-    start to goal as the ground truth (the loop must not care where the labels came from)."""
-    rng = np.random.default_rng(0)
-    shards = []
-    for split, fam in (("train", "bugtrap"), ("test", "bugtrap")):
-        occ = rng.random((P, S, S)) > 0.85
-        start = rng.uniform(2, S - 2, (P, 2)).astype(np.float32)
-        goal = rng.uniform(2, S - 2, (P, 2)).astype(np.float32)
-        for p in (start, goal):  # starts and goals in free cells, as the builder's are
-            occ[np.arange(P), p[:, 1].astype(int), p[:, 0].astype(int)] = False
-        t = np.linspace(0, 1, 64)[None, :, None]
-        pts = np.clip((start[:, None] + t * (goal - start)[:, None]).astype(int), 0, S - 1)
-        heur = np.zeros((P, S, S), np.uint8)
-        for p in range(P):
-            heur[p, pts[p, :, 1], pts[p, :, 0]] = 255
-        heur[occ] = 0
-        arrays = dict(maps=occ, maps_model=occ, map_index=np.arange(P, dtype=np.int32),
-                      start=start, goal=goal, heuristic=heur, quality=np.ones(P, np.float32))
-        f = f"{split}-{fam}-0000.npz"
-        shards.append(dict(file=f, split=split, family=fam, maps=[0, P], problems=P, kept=P,
-                           dropped=0, dropped_quality=[],
-                           sha256=data._write_npz_atomic(root / f, arrays)))
-    data._write_manifest(root / "manifest.json", cfg, shards, complete=True)
-    return root
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    return _write_dataset(tmp_path_factory.mktemp("fake"))
-
-
-@pytest.fixture(scope="module")
-def full_run(dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("run") / "full"
-    res = train_loop.fit(RUN, MODEL, HYPER, dataset, out, progress=False)
-    return out, res
-
-
-def _lines(path, kind="train"):
-    return [r for r in map(json.loads, path.read_text().splitlines()) if r["kind"] == kind]
-
-
-def _leaves(state):
-    st = state.replace(key=jax.random.key_data(state.key))
-    return [np.asarray(x) for x in jax.tree.leaves(st)]
-
-
-def test_run_writes_its_files(full_run):
+def test_run_writes_its_files(full_run, run_files, tiny):
     out, res = full_run
     assert res["step"] == 6 and int(res["state"].step) == 6
     cfg = json.loads((out / "config.json").read_text())
-    assert cfg["model"] == MODEL.to_json() and cfg["run"]["steps"] == 6
-    assert [r["step"] for r in _lines(out / "metrics.jsonl")] == list(range(1, 7))
-    ev = _lines(out / "metrics.jsonl", "eval")
-    assert [r["step"] for r in ev] == [3, 6] and len(ev[-1]["iou_t"]) == MODEL.T
+    assert cfg["model"] == tiny.model.to_json() and cfg["run"]["steps"] == 6
+    assert [r["step"] for r in run_files.lines(out / "metrics.jsonl")] == list(range(1, 7))
+    ev = run_files.lines(out / "metrics.jsonl", "eval")
+    assert [r["step"] for r in ev] == [3, 6] and len(ev[-1]["iou_t"]) == tiny.model.T
     assert all(0 <= v <= 1 for v in ev[-1]["iou_t"] + ev[-1]["recall_t"])
     assert (out / "figures" / "step_000006.png").read_bytes()[:4] == b"\x89PNG"
     with checkpoint.Checkpoints(out / "checkpoints") as ck:
         assert ck.steps() == [3, 6]
     loaded, meta = checkpoint.load(out)
-    assert loaded.config == MODEL and meta["step"] == 6
-    assert all(np.array_equal(a, b) for a, b in zip(_leaves(loaded), _leaves(res["state"]),
-                                                    strict=True))
+    assert loaded.config == tiny.model and meta["step"] == 6
+    assert all(np.array_equal(a, b) for a, b in zip(run_files.leaves(loaded),
+                                                    run_files.leaves(res["state"]), strict=True))
 
 
 def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp_path):
@@ -104,27 +51,31 @@ def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp
     assert slim < 0.6 * full
 
 
-def test_resume_repeats_the_uninterrupted_run_bit_for_bit(dataset, full_run, tmp_path):
+def test_resume_repeats_the_uninterrupted_run_bit_for_bit(dataset, full_run, tmp_path, run_files,
+                                                           tiny):
     full, res = full_run
     out = tmp_path / "resumed"
-    train_loop.fit(RUN.__class__(**{**RUN.__dict__, "steps": 4}), MODEL, HYPER, dataset, out,
+    train_loop.fit(dataclasses.replace(tiny.run, steps=4), tiny.model, tiny.hyper, dataset, out,
                    progress=False)
     # Killed after step 4 was logged but before it was saved: only step 3 survives.
     shutil.rmtree(out / "checkpoints" / "4")
     with pytest.raises(ValueError, match="already holds a run"):
-        train_loop.fit(RUN, MODEL, HYPER, dataset, out, progress=False)
+        train_loop.fit(tiny.run, tiny.model, tiny.hyper, dataset, out, progress=False)
     with pytest.raises(ValueError, match="hyper.lr_g"):
-        train_loop.fit(RUN, MODEL, HYPER.replace(lr_g=1e-3), dataset, out, resume=True,
-                       progress=False)
-    again = train_loop.fit(RUN, MODEL, HYPER, dataset, out, resume=True, progress=False)
+        train_loop.fit(tiny.run, tiny.model, tiny.hyper.replace(lr_g=1e-3), dataset, out,
+                       resume=True, progress=False)
+    again = train_loop.fit(tiny.run, tiny.model, tiny.hyper, dataset, out, resume=True,
+                           progress=False)
     assert again["step"] == 6
-    assert all(np.array_equal(a, b) for a, b in zip(_leaves(again["state"]),
-                                                    _leaves(res["state"]), strict=True))
-    assert _lines(out / "metrics.jsonl") == _lines(full / "metrics.jsonl")
-    assert _lines(out / "metrics.jsonl", "eval") == _lines(full / "metrics.jsonl", "eval")
+    assert all(np.array_equal(a, b) for a, b in zip(run_files.leaves(again["state"]),
+                                                    run_files.leaves(res["state"]), strict=True))
+    assert run_files.lines(out / "metrics.jsonl") == run_files.lines(full / "metrics.jsonl")
+    assert run_files.lines(out / "metrics.jsonl", "eval") == run_files.lines(
+        full / "metrics.jsonl", "eval")
 
 
-def test_nan_loss_stops_after_saving_the_last_good_state(dataset, tmp_path, monkeypatch):
+def test_nan_loss_stops_after_saving_the_last_good_state(dataset, tmp_path, monkeypatch, run_files,
+                                                         tiny):
     real = data.batches
 
     def poisoned(*a, **kw):
@@ -136,24 +87,23 @@ def test_nan_loss_stops_after_saving_the_last_good_state(dataset, tmp_path, monk
     monkeypatch.setattr(train_loop.data_lib, "batches", poisoned)
     out = tmp_path / "nan"
     with pytest.raises(train_loop.NonFiniteLoss, match=r"step 3: g_loss = nan.*step 2"):
-        train_loop.fit(RUN, MODEL, HYPER, dataset, out, progress=False)
+        train_loop.fit(tiny.run, tiny.model, tiny.hyper, dataset, out, progress=False)
     st, meta = checkpoint.load(out)
     assert meta["step"] == int(st.step) == 2
-    assert all(np.isfinite(x).all() for x in _leaves(st))
-    assert [r["step"] for r in _lines(out / "metrics.jsonl")] == [1, 2]
+    assert all(np.isfinite(x).all() for x in run_files.leaves(st))
+    assert [r["step"] for r in run_files.lines(out / "metrics.jsonl")] == [1, 2]
 
 
-def test_data_that_does_not_fit_the_model_is_refused(dataset, tmp_path):
-    import dataclasses
-
-    big = dataclasses.replace(MODEL, size=64)
+def test_data_that_does_not_fit_the_model_is_refused(dataset, tmp_path, tiny):
+    big = dataclasses.replace(tiny.model, size=64)
     with pytest.raises(ValueError, match="model resolution 32 x 32.*64 x 64"):
-        train_loop.fit(RUN, big, HYPER, dataset, tmp_path / "x", progress=False)
+        train_loop.fit(tiny.run, big, tiny.hyper, dataset, tmp_path / "x", progress=False)
     assert not (tmp_path / "x").exists()  # refused before anything was written
     with pytest.raises(FileNotFoundError, match="no dataset"):
-        train_loop.fit(RUN, MODEL, HYPER, tmp_path, tmp_path / "y", progress=False)
+        train_loop.fit(tiny.run, tiny.model, tiny.hyper, tmp_path, tmp_path / "y", progress=False)
     with pytest.raises(FileNotFoundError, match="no run to resume"):
-        train_loop.fit(RUN, MODEL, HYPER, dataset, tmp_path / "z", resume=True, progress=False)
+        train_loop.fit(tiny.run, tiny.model, tiny.hyper, dataset, tmp_path / "z", resume=True,
+                       progress=False)
 
 
 def test_cli_settings_reach_the_right_config():
@@ -248,7 +198,8 @@ def test_heuristic_and_plan_with_a_checkpoint_on_a_map_of_another_size(full_run,
     assert main(["plan", *common, "--run", run, "--heuristic", "h.png", "--out", "x"]) == 2
 
 
-def test_a_corrupt_checkpoint_is_named_and_the_other_steps_offered(dataset, full_run, tmp_path):
+def test_a_corrupt_checkpoint_is_named_and_the_other_steps_offered(dataset, full_run, tmp_path,
+                                                                   tiny):
     run = tmp_path / "run"
     shutil.copytree(full_run[0], run)
     ck = run / "checkpoints"
@@ -261,7 +212,7 @@ def test_a_corrupt_checkpoint_is_named_and_the_other_steps_offered(dataset, full
     state, meta = checkpoint.load(run, step=3)  # the offered step is good
     assert meta["step"] == 3 and int(state.step) == 3
     with pytest.raises(checkpoint.CheckpointError, match="may be good"):  # resume says so
-        train_loop.fit(RUN, MODEL, HYPER, dataset, run, resume=True, progress=False)
+        train_loop.fit(tiny.run, tiny.model, tiny.hyper, dataset, run, resume=True, progress=False)
 
 
 

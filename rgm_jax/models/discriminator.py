@@ -43,6 +43,10 @@ class GroupBatchNorm(nn.Module):
     @nn.compact
     def __call__(self, x, train: bool):
         C = x.shape[-1]
+
+        def chan(v_C):  # [C] -> [1, ..., 1, C]: broadcast over channels, ranks equal
+            return v_C.reshape((1,) * (x.ndim - 1) + (C,))
+
         ra_mean = self.variable("batch_stats", "mean", lambda: jnp.zeros((C,), jnp.float32))
         ra_var = self.variable("batch_stats", "var", lambda: jnp.ones((C,), jnp.float32))
         scale = self.param("scale", nn.initializers.ones, (C,))
@@ -59,8 +63,8 @@ class GroupBatchNorm(nn.Module):
                 ra_mean.value = m * ra_mean.value + (1 - m) * mean.reshape(G, C).mean(0)
                 ra_var.value = m * ra_var.value + (1 - m) * var.reshape(G, C).mean(0)
         else:
-            y = (x - ra_mean.value) * jax_rsqrt(ra_var.value + self.epsilon)
-        return y * scale + bias
+            y = (x - chan(ra_mean.value)) * jax_rsqrt(chan(ra_var.value) + self.epsilon)
+        return y * chan(scale) + chan(bias)
 
 
 def jax_rsqrt(x):

@@ -47,8 +47,8 @@ def _sharded_core(cfg: PlannerConfig, n_dev: int, seeded: bool, has_heur: bool):
     """``_core`` with the problem axis split over the first ``n_dev`` devices (shard_map).
 
     Problems are independent, so each device plans its share with no communication. On a CPU
-    this needs ``--xla_force_host_platform_device_count``: one XLA device keeps ~1.1 of 2 cores
-    busy, two run the same batch 2.6x faster here (experiments/results/bench.md).
+    this needs ``--xla_force_host_platform_device_count``: one XLA device does not keep every
+    core busy (experiments/results/bench.md has the measured gain).
     """
     from jax.sharding import Mesh
     from jax.sharding import PartitionSpec as P

@@ -42,8 +42,7 @@ class PlannerConfig:
     # level per round from the rewired nodes; "doubling" re-sums every path by pointer jumping.
     cost_update: Literal["relax", "doubling"] = "doubling"
     # Runs vmapped together on one device; more go through in sequence (lax.map). On a CPU
-    # small chunks keep the buffers in cache: 512 problems x 2048 nodes ran 20 us per
-    # problem-iteration in one vmap, 12 in chunks of 32, 9-12 in chunks of 2-8 (2 cores).
+    # small chunks keep the buffers in cache (docs/planner.md has the measurements).
     # None: 8 on a CPU, the whole batch on an accelerator (its lanes want width).
     chunk: int | None = None
     # What comes back: the final tree (N x 7 numbers a run) and a path buffer of max_path

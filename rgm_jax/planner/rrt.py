@@ -121,7 +121,8 @@ def _sample(u: jax.Array, t_state: _State, start, goal, cdf, H, W, cfg: PlannerC
 
 
 def _argmin(v_N: jax.Array) -> jax.Array:
-    """First index of the minimum. Two plain reductions: XLA:CPU's variadic argmin is ~3x slower."""
+    """First index of the minimum. Two plain reductions: XLA:CPU's variadic argmin is slower
+    (docs/planner.md)."""
     m = jnp.min(v_N)
     return jnp.min(jnp.where(v_N == m, jnp.arange(v_N.shape[0]), v_N.shape[0] - 1))
 

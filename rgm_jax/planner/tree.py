@@ -16,7 +16,7 @@ from flax import struct
 @struct.dataclass
 class Tree:
     x: jax.Array  # [N] f32, node positions; x and y apart because whole-buffer distance
-    y: jax.Array  # [N] f32  scans over an [N, 2] layout run ~10x slower on XLA:CPU
+    y: jax.Array  # [N] f32  scans over an [N, 2] layout are slower on XLA:CPU (docs/planner.md)
     parent: jax.Array  # [N] i32, parent index; the root is its own parent
     edge: jax.Array  # [N] f32, |pos[i] - pos[parent[i]]|
     cost: jax.Array  # [N] f32, path length from the root: cost[i] = cost[parent[i]] + edge[i]
