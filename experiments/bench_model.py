@@ -18,7 +18,6 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -27,6 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from rgm_jax import machine  # stdlib only until describe() is called
 
 MARK = "MODEL_BENCH_JSON "  # the child's result line on stdout
 MATMUL_N = 2048
@@ -158,22 +159,14 @@ def bench_one(name: str, a) -> dict:
             train.sweep_step, train.init_sweep(jax.random.key(1), cfg, hypers), batch, a.steps
         )
         rate, seq = K * B / sw["step_s"], K * B / (K * step_s)
-        r["sweep"] = dict(k=K, status="ok", lr_g=[float(x) for x in hypers.lr_g], **sw)
+        r["sweep"] = dict(k=K, status="ok", strategy="vmap",
+                          lr_g=[float(x) for x in hypers.lr_g], **sw)
         r["sweep"].update(
             samples_per_s=rate, sequential_samples_per_s=seq, sweep_over_sequential=rate / seq
         )
     r["peak_rss_mb"] = _peak_rss_mb()
     r["memory_stats"] = _memory_stats(dev)
-    r["machine"] = dict(
-        device_kind=dev.device_kind,
-        platform=dev.platform,
-        devices=jax.device_count(),
-        jax=jax.__version__,
-        cpu_count=os.cpu_count(),
-        cpu_affinity=len(os.sched_getaffinity(0)),
-        host=platform.platform(),
-        xla_flags=os.environ.get("XLA_FLAGS", ""),
-    )
+    r["machine"] = machine.describe()
     return r
 
 
@@ -186,7 +179,7 @@ def write_md(path: Path, d: dict) -> None:
     m = rows[0]["machine"] if rows else {}
     lines = [
         "# Model train-step speed\n",
-        f"{d['date']}, {m.get('device_kind')} ({m.get('cpu_affinity')} cores), jax {m.get('jax')};"
+        f"{d['date']}, {machine.one_line(m)};"
         f" batch {d['batch']}, median of {d['steps']} steps after a warm-up, a process per preset."
         f" FLOPs: XLA cost analysis; matmul: float32 {MATMUL_N}^2 `jnp.dot`; seq: K single steps\n",
         "| preset | params G / D1 / D2 | GFLOP/step | compile s | step s | samples/s | peak RSS "
@@ -197,7 +190,8 @@ def write_md(path: Path, d: dict) -> None:
     for r in rows:
         p, sw = r["params"], r["sweep"]
         ok = sw["status"] == "ok"
-        sweep = f"{sw['samples_per_s']:.3g} | {sw['sweep_over_sequential']:.2f}x" if ok else None
+        sweep = (f"{sw['samples_per_s']:.3g} | {sw['sweep_over_sequential']:.2f}x "
+                 f"({sw.get('strategy', 'vmap')})") if ok else None
         lines.append(
             f"| {r['preset']} | {p['g']:,} / {p['d1']:,} / {p['d2']:,} "
             f"| {_f(r['flops_per_step'], '{:.3f}', 1e-9)} | {r['compile']['total_s']:.1f} "

@@ -26,7 +26,7 @@ split_cpu_into_devices()  # before jax loads: plan_batch shards the problems ove
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, ground_truth  # noqa: E402
+from rgm_jax import checkpoint, eval_suite, evaluate, infer  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
 from rgm_jax.results import ProblemSet  # noqa: E402
 
@@ -58,7 +58,7 @@ def main() -> None:
                                      disk_radius=checkpoint.disk_radius(meta))
     base, h, opt = res.runs["rrt_star"], res.heuristic, res.opt_cost
     k_plan = jax.random.split(key)[1]  # the key evaluate_problems planned RRT* with
-    free = ~(ground_truth.to_model_res(occ, h.shape[-1]) > 0.5)
+    free = ~infer.model_maps(occ, h.shape[-1])
     runs = [(f"{float(x):g}", float(x), h) for x in a.probs.split(",")]
     runs += [(f"{float(x):g} masked", float(x), h * free) for x in a.masked.split(",") if x]
     rows = {}

@@ -1,4 +1,5 @@
-"""Assemble experiments/RESULTS.md from what the experiment scripts wrote to results/.
+"""Assemble experiments/RESULTS.md from what the experiment scripts wrote to results/, and the
+README's results table from results/eval.json.
 
 Every section is the script's own table (its .md, generated from its .json), under the command
 that made it; nothing here computes a number. ``python experiments/make_results.py``
@@ -90,6 +91,48 @@ def main() -> None:
                   f"{cfg['run']['steps']} steps at batch {cfg['run']['batch_size']} "
                   "(`checkpoints/small/README.md` has the command).", ""]
     (HERE / "RESULTS.md").write_text("\n".join(lines).rstrip() + "\n")
+    if (RES / "eval.json").exists():
+        write_readme_table(json.loads((RES / "eval.json").read_text()))
+
+
+README = HERE.parent / "README.md"
+MARK = ("<!-- results table: experiments/make_results.py writes it from eval.json -->",
+        "<!-- end of results table -->")
+LABELS = {"seen": "seen families", "unseen": "unseen families", "mpd": "MPD (never trained on)"}
+
+
+def readme_table(ev: dict) -> str:
+    """The README's headline table: per group, what it rests on and HRRT*'s speedups beside
+    the oracle's, success at the budget, and the heuristic's quality."""
+    from rgm_jax.eval_suite import fmt_speedup
+
+    rows = ["| group | maps | problems | runs | HRRT* first solution | HRRT* within 5 % | "
+            "oracle first | oracle within 5 % | success 5 % RRT* / HRRT* | "
+            "safe and connected | IoU |", "| --- " * 11 + "|"]
+    for g, label in LABELS.items():
+        r = ev["groups"].get(g)
+        if r is None:
+            continue
+        m = r["methods"]
+        orc = m["hrrt_star_oracle"]
+        ok = lambda k, m=m: m[k]["success_at_budget"]["near_optimal"]  # noqa: E731
+        rows.append(f"| {label} | {r['maps']} | {r['problems']} | {r['runs']} | "
+                    f"{fmt_speedup(r['first_solution_speedup'])} | "
+                    f"{fmt_speedup(r['near_optimal_speedup'])} | "
+                    f"{orc['first_solution_speedup']['median']:.2f} | "
+                    f"{orc['near_optimal_speedup']['median']:.2f} | "
+                    f"{ok('rrt_star'):.2f} / {ok('hrrt_star'):.2f} | "
+                    f"{r['heuristic']['safe_and_connected']:.2f} | {r['heuristic']['iou']:.2f} |")
+    return "\n".join(rows)
+
+
+def write_readme_table(ev: dict) -> None:
+    text = README.read_text()
+    if MARK[0] not in text or MARK[1] not in text:
+        raise SystemExit(f"{README}: the results table markers are missing ({MARK[0]!r})")
+    head, rest = text.split(MARK[0], 1)
+    _, tail = rest.split(MARK[1], 1)
+    README.write_text(f"{head}{MARK[0]}\n{readme_table(ev)}\n{MARK[1]}{tail}")
 
 
 if __name__ == "__main__":

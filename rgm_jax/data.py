@@ -31,7 +31,7 @@ import numpy as np
 
 from rgm_jax import ground_truth, maps, problems
 from rgm_jax.ground_truth import GroundTruthConfig
-from rgm_jax.infer import state_images
+from rgm_jax.infer import model_maps, state_images
 from rgm_jax.io_utils import sha256, write_json_atomic
 from rgm_jax.problems import ProblemConfig
 
@@ -193,7 +193,7 @@ def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range, attempts=None
     k_gt = jax.random.fold_in(_key(cfg, part, idx.start), 1 << 20)
     mask, quality = ground_truth.compute(occ_M[owner], start, goal, k_gt, cfg.gt)
     keep = (quality >= cfg.gt.min_success) & mask.any(axis=(1, 2))
-    maps_model = ground_truth.to_model_res(occ_M, s) > 0.5
+    maps_model = model_maps(occ_M, s)
     heur = ground_truth.to_model_res(mask[keep], s) * ~maps_model[owner[keep]]
     arrays = dict(
         maps=occ_M,

@@ -2,10 +2,11 @@
 (``Scores``, ``Runs``, ``SetResult``) and what a table shows (``SetSummary``, ``EvalSummary``).
 
 Per-problem results are ``flax.struct`` dataclasses of numpy arrays whose problem axis is the
-last of ``[S, B]`` run arrays and the first of ``[B]`` ones; ``take`` and ``concat`` select and
-join problems along it, so a subset (one family) or a union (a group) is a ``SetResult`` like
-any other and is summarised by the same code. Summaries hold Python numbers and are written
-to JSON by ``io_utils.to_json`` (the schema of ``eval.json``: ``docs/formats.md``).
+second of run arrays (``[S, B, ...]``) and the first of per-problem ones (``[B, ...]``);
+``take`` and ``concat`` select and join problems along it, so a subset (one family) or a union
+(a group) is a ``SetResult`` like any other and is summarised by the same code. Summaries
+hold Python numbers and are written to JSON by ``io_utils.to_json`` (the schema of
+``eval.json``: ``docs/formats.md``).
 """
 
 from __future__ import annotations

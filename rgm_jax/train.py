@@ -5,10 +5,11 @@
 - ``Hyper`` (``flax.struct.dataclass``, all leaves float32 arrays): what changes no shape
   (learning rates of G, D1, D2; Adam's b1/b2; the real-label target of one-sided label
   smoothing; the weight-clipping bound; the adversarial and pixel loss weights). A stacked
-  ``Hyper`` (``Hyper.stack``) with a stacked ``TrainState`` is a sweep: ``sweep_step`` is
-  ``jax.jit(jax.vmap(train_step, in_axes=(0, None)))``. Learning rates are applied as
-  ``-lr * scale_by_adam(grads)`` with the lr (and b1, b2) read from ``state.hyper`` inside the
-  step, so they can be vmapped; the Adam moments in the opt states do not depend on them.
+  ``Hyper`` (``Hyper.stack``) with a stacked ``TrainState`` is a sweep: ``sweep_step`` steps
+  every member in one compiled call, ``jax.jit(jax.vmap(train_step, in_axes=(0, None)))``.
+  Learning rates are applied as ``-lr * scale_by_adam(grads)`` with the lr (and b1, b2) read from
+  ``state.hyper`` inside the step, so they can be vmapped; the Adam moments in the opt states
+  do not depend on them.
 - ``TrainState`` (``flax.struct.dataclass``): G's params and batch_stats, D1's and D2's params
   and batch_stats, three Adam states, the step count, the PRNG key, the hyperparameters, and
   the ``ModelConfig`` as a static (non-pytree) field, so ``train_step(state, batch)`` needs no
@@ -400,6 +401,10 @@ def guarded_train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict
 
 train_step_jit = jax.jit(train_step, donate_argnums=0)
 guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
+
+
+# One member after another inside one program (``lax.map`` over the members) was tried on
+# this CPU and measured slower than this vmap (docs/model.md), so the sweep vmaps.
 sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
 
 

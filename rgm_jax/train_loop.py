@@ -54,7 +54,7 @@ class RunConfig:
 RUN_PRESETS = {
     "tiny": RunConfig(steps=20, batch_size=4, save_every=10, eval_every=10, figure_every=10,
                       eval_problems=8, disk_radius=1.5),
-    # sized for an hour of a 2-core CPU (docs/model.md has the step time)
+    # sized for an hour of a 2-core CPU (docs/config.md has the step time)
     "small": RunConfig(steps=5000, batch_size=8, save_every=250, eval_every=250,
                        figure_every=500),
     "paper": RunConfig(steps=50_000, batch_size=32, save_every=1000, eval_every=1000,

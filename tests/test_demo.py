@@ -46,9 +46,11 @@ def test_rerun_reuses_data_and_run_and_reports_the_same(demo_out):
 
 
 def _untimed(x):
-    """The summary without what a clock measured (the date, times, timing)."""
+    """The summary without what a clock or the machine's state measured (the date, times,
+    timing, and the machine's load average and date)."""
     if isinstance(x, dict):
-        return {k: _untimed(v) for k, v in x.items() if k not in ("date", "times", "timing")}
+        return {k: _untimed(v) for k, v in x.items()
+                if k not in ("date", "times", "timing", "machine")}
     return x
 
 

@@ -12,12 +12,18 @@ RES = ROOT / "experiments" / "results"
 MD = (ROOT / "experiments" / "RESULTS.md").read_text()
 
 
-def test_every_result_is_shown_or_marked_not_run():
+def _make_results():
+    """experiments/make_results.py as a module (it is a script, not part of the package)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("mr", ROOT / "experiments" / "make_results.py")
     mr = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mr)
+    return mr
+
+
+def test_every_result_is_shown_or_marked_not_run():
+    mr = _make_results()
     for title, _, table, _, _ in mr.SECTIONS:
         body = MD.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
         if (RES / table).exists():
@@ -35,7 +41,8 @@ def test_eval_speedups_and_safety_in_results_md():
     assert set(ev["groups"]) == {"seen", "unseen", "mpd"}
     for g, r in ev["groups"].items():
         row = next(ln for ln in MD.splitlines() if ln.startswith(f"| {g} |"))
-        assert f"| {r['problems']} | {r['heuristic']['safe']:.2f} |" in row, g
+        assert (f"| {r['maps']} | {r['problems']} | {r['runs']} | "
+                f"{r['heuristic']['safe']:.2f} |") in row, g
         assert eval_suite.fmt_speedup(r["first_solution_speedup"]) in row, g
         assert eval_suite.fmt_speedup(r["near_optimal_speedup"]) in row, g
         # the group's top-level speedups are HRRT*'s
@@ -69,16 +76,31 @@ def test_model_bench_in_results_md():
 def test_readme_results_table_is_eval_json():
     if not (RES / "eval.json").exists():
         pytest.skip("experiments/results/eval.json: the evaluation has not been run")
+    mr = _make_results()
     ev = json.loads((RES / "eval.json").read_text())
-    readme = (ROOT / "README.md").read_text().splitlines()
-    labels = {"seen": "seen families", "unseen": "unseen families", "mpd": "MPD"}
-    for g, label in labels.items():
+    readme = (ROOT / "README.md").read_text()
+    assert f"{mr.MARK[0]}\n{mr.readme_table(ev)}\n{mr.MARK[1]}" in readme
+    for g, label in mr.LABELS.items():  # and the table says what it rests on
+        row = next(ln for ln in readme.splitlines() if ln.startswith(f"| {label} |"))
         r = ev["groups"][g]
-        row = next(ln for ln in readme if ln.startswith(f"| {label}"))
-        orc = r["methods"]["hrrt_star_oracle"]
-        want = [str(r["problems"]), eval_suite.fmt_speedup(r["first_solution_speedup"]),
-                eval_suite.fmt_speedup(r["near_optimal_speedup"]),
-                f"{orc['first_solution_speedup']['median']:.2f}",
-                f"{orc['near_optimal_speedup']['median']:.2f}",
-                f"{r['heuristic']['safe_and_connected']:.2f}", f"{r['heuristic']['iou']:.2f}"]
-        assert [c.strip() for c in row.strip("|").split("|")][1:] == want, g
+        assert row.startswith(f"| {label} | {r['maps']} | {r['problems']} | {r['runs']} |")
+
+
+@pytest.mark.slow
+def test_gpu_check_runs_in_its_reduced_mode(tmp_path):
+    """experiments/gpu_check.py --reduced on this CPU: every part runs and is written."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gpu_check",
+                                                  ROOT / "experiments" / "gpu_check.py")
+    gc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gc)
+    r = gc.main(["--reduced", "--out", str(tmp_path)])
+    (f,) = tmp_path.glob("*.json")
+    assert json.loads(f.read_text())["wall_s"] == pytest.approx(r["wall_s"])  # the last write
+    r = json.loads(f.read_text())
+    assert set(r["planner"]) == {"4"} and r["skipped"] == [] and r["reduced"]
+    assert r["train"]["tiny"]["samples_per_s"] > 0 and r["training"]["finite"]
+    assert all(0 <= row[a]["solved"] <= 1 and row[a]["iterations_per_s"] > 0
+               for row in r["planner"].values() for a in ("rrt_star", "hrrt_star"))
+    assert f.with_suffix(".md").read_text().startswith("# Accelerator check: cpu")

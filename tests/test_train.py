@@ -30,14 +30,16 @@ def batch():
 
 
 def test_train_step_runs_without_retracing(batch):
-    """The state a step returns feeds the next step without a new trace (dtypes, shapes and
-    static fields round-trip): ``chex.assert_max_traces`` raises on a second trace."""
-    import chex
+    """The state a step returns feeds the next step without a new trace: same tree, shapes,
+    dtypes and weak types (``jax.typeof``, what the jit cache keys on), and the static config
+    is the same object. A public check, with no new compilation of the step."""
+    def sig(s):
+        return jax.tree.structure(s), [jax.typeof(x) for x in jax.tree.leaves(s)]
 
-    step = jax.jit(chex.assert_max_traces(train.guarded_train_step, n=1), donate_argnums=0)
-    st = train.init_state(jax.random.key(0), CFG)
-    st, m1 = step(st, batch)
-    st, m2 = step(st, batch)
+    st, m1 = train.guarded_step_jit(train.init_state(jax.random.key(0), CFG), batch)
+    before = sig(st)
+    st, m2 = train.guarded_step_jit(st, batch)
+    assert sig(st) == before and st.config is CFG
     assert int(st.step) == 2
     assert m2["h_mean"].shape == m2["d1_fake_t"].shape == (CFG.T,)
     for k, v in m2.items():
