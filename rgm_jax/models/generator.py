@@ -17,7 +17,8 @@ One *horizontal pass* G_h (the paper's term) is ``HorizontalStep``:
 - GRU 2, same kind, its own carried hidden state;
 - decoder: two (nearest-neighbour x2 resize + 3x3 CBR) stages back to s x s, then a 3x3 conv to
   one channel: the logit; the heuristic is its sigmoid, in [0, 1]. (Resize + conv instead of a
-  stride-2 transposed conv: on XLA:CPU the transposed conv's gradient costs ~20x its forward.)
+  stride-2 transposed conv: on XLA:CPU the transposed conv's gradient costs many times its
+  forward; docs/status.md has the measurement.)
 
 ``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): all weights are shared across
 steps (``variable_broadcast="params"``); the scan carry holds the two GRU hidden states and the

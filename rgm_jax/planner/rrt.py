@@ -131,7 +131,7 @@ def _count_upto(mask_N: jax.Array) -> jax.Array:
     """Inclusive running count of a bool mask, ``[N]`` int32.
 
     Two small matmuls over blocks of 32 instead of ``jnp.cumsum``: XLA:CPU lowers cumsum to a
-    padded reduce-window that cost ~10 us a problem per iteration here, this costs ~0.3 us.
+    padded reduce-window, far slower here (docs/planner.md has the measurement).
     Exact: float32 holds integers up to 2^24.
     """
     N = mask_N.shape[0]
