@@ -22,9 +22,10 @@ SECTIONS = [
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
     ("The paper's four-map experiment",
-     "python experiments/four_maps.py --data data/small_v1 --iterations 4000",
+     "python experiments/four_maps.py --data data/small_v2_corridor --iterations 6000",
      "four_maps.md", ["four_maps.png", "four_maps_box.png"],
-     "120 runs per method on one problem from each of four families."),
+     "120 runs per method on one problem from each of four families, from the test split of "
+     "the `small` dataset (corridor build; the oracle is the corridor)."),
     ("How often to sample the heuristic, chosen on validation",
      "python experiments/heuristic_prob.py --data data/small_v2_rrt50 --split val",
      "heuristic_prob.md", [],
