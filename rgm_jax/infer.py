@@ -35,9 +35,10 @@ def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
 
 
 def predict(state: TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
-            disk_radius: float = 2.0, batch: int = 64) -> np.ndarray:
-    """The generator's T outputs ``[T, B, s, s]`` (eval-mode BatchNorm) for maps at the model's
-    resolution, start and goal in model cells, ``batch`` problems a call."""
+            disk_radius: float = 2.0, batch: int = 64, steps: int | None = None) -> np.ndarray:
+    """The generator's outputs ``[steps, B, s, s]`` (eval-mode BatchNorm; ``steps`` None: the
+    config's ``infer_steps``) for maps at the model's resolution, start and goal in model
+    cells, ``batch`` problems a call."""
     s = state.config.size
     occ = np.asarray(maps_BxSxS)
     if occ.shape[1:] != (s, s):
@@ -47,7 +48,7 @@ def predict(state: TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
         sl = slice(i, i + batch)
         q = state_images(np.asarray(start_Bx2)[sl], np.asarray(goal_Bx2)[sl], s, disk_radius)
         m = occ[sl, ..., None].astype(np.float32)
-        out.append(np.asarray(generate(state, m, q, jax.random.fold_in(key, i)))[..., 0])
+        out.append(np.asarray(generate(state, m, q, jax.random.fold_in(key, i), steps))[..., 0])
     return np.concatenate(out, axis=1)
 
 

@@ -58,6 +58,23 @@ class ModelConfig:
     d_trunk_widths: tuple[int, ...] = (16, 32)  # stride-2 CBLRs after the concat, then attention
     saturating: bool = True  # the paper's log(1 - D(G)); False: non-saturating -log D(G)
     bn_momentum: float = 0.9  # running-average decay (PyTorch's momentum 0.1)
+    step_stats: bool = True  # BatchNorm running averages per recurrence step (models/per_step)
+    step_gru: bool = False  # GRU weights per recurrence step (the paper's figure)
+    T_infer: int | None = None  # steps run at inference (None: T); steps past T reuse step T's
+
+    def __post_init__(self):
+        for f in ("T", "size"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"ModelConfig.{f}={v!r}: must be a positive int")
+        if self.T_infer is not None and (not isinstance(self.T_infer, int)
+                                         or self.T_infer < self.T):
+            raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
+                             f">= T={self.T} (inference runs at least the trained steps)")
+
+    @property
+    def infer_steps(self) -> int:
+        return self.T if self.T_infer is None else self.T_infer
 
     @property
     def scan_unroll(self) -> int:
@@ -68,6 +85,8 @@ class ModelConfig:
 
     @classmethod
     def from_json(cls, d: dict) -> ModelConfig:
+        # Configs saved before per-step statistics existed describe models without them.
+        d = {"step_stats": False, **d}
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
@@ -100,6 +119,7 @@ PRESETS = {
         T=5,
         d_branch_widths=(64, 128),
         d_trunk_widths=(256, 512),
+        step_gru=True,
     ),
 }
 
@@ -157,15 +177,19 @@ class TrainState:
     config: ModelConfig = struct.field(pytree_node=False, default=PRESETS["tiny"])
 
 
-def generator(cfg: ModelConfig) -> Generator:
+def generator(cfg: ModelConfig, steps: int | None = None) -> Generator:
+    """The generator of ``cfg``, running ``steps`` recurrence steps (None: the trained T)."""
     return Generator(
         in_width=cfg.in_width,
         enc_widths=tuple(cfg.enc_widths),
         n_res=cfg.n_res,
         dec_widths=tuple(cfg.dec_widths),
         T=cfg.T,
-        unroll=cfg.scan_unroll,
+        unroll=(steps or cfg.T) if cfg.unroll is None else cfg.unroll,
         bn_momentum=cfg.bn_momentum,
+        step_stats=cfg.step_stats,
+        step_gru=cfg.step_gru,
+        steps=steps,
     )
 
 
@@ -408,13 +432,14 @@ guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
 sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
 
 
-@jax.jit
-def generate(state: TrainState, map_m, state_q, key):
-    """The generator's T outputs ``h [T, B, s, s, 1]`` for a batch, eval-mode BatchNorm
-    (running statistics). Jitted (one compile per config and batch shape)."""
+@functools.partial(jax.jit, static_argnames="steps")
+def generate(state: TrainState, map_m, state_q, key, steps: int | None = None):
+    """The generator's outputs ``h [steps, B, s, s, 1]`` for a batch (``steps`` None: the
+    config's ``infer_steps``), eval-mode BatchNorm (running statistics). Jitted (one compile
+    per config, batch shape and steps)."""
     cfg = state.config
     z = sample_noise(key, map_m.shape[:3] + (1,), cfg.noise)
-    h, _ = generator(cfg).apply(
+    h, _ = generator(cfg, steps or cfg.infer_steps).apply(
         {"params": state.g_params, "batch_stats": state.g_stats}, state_q, map_m, z, train=False
     )
     return h

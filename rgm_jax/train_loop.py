@@ -39,6 +39,7 @@ class RunConfig:
     figure_every: int = 100
     eval_problems: int = 64  # held-out problems of the training families, fixed for the run
     disk_radius: float = 2.0  # start / goal disks of the state image, model cells
+    augment: bool = False  # the 8 symmetries of the square, drawn per problem and epoch
 
     def __post_init__(self):
         for f in ("steps", "batch_size", "save_every", "keep", "eval_every", "figure_every",
@@ -238,7 +239,7 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
     _truncate_metrics(metrics_path, start)
     ev = _held_out(d_eval, run.eval_problems, run.disk_radius)
     it = data_lib.batches(d_train, k_data, run.batch_size, disk_radius=run.disk_radius,
-                          start=start)
+                          start=start, augment=run.augment)
     bar = tqdm(total=run.steps, initial=start, desc=f"train {model.name}", disable=not progress)
     last, last_eval, rate = {}, {}, float("nan")
     n_timed, t_timed = 0, 0.0

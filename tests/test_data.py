@@ -174,6 +174,47 @@ def test_state_images_are_disks():
     assert img[0, ..., 1].sum() == 4  # the 4 centres within 1 cell of a grid vertex
 
 
+def _moved(p_2, k, s):
+    """Where symmetry k takes the point (x, y) of an s-cell square (data.symmetry's doc)."""
+    x, y = p_2
+    for _ in range(k % 4):
+        x, y = y, s - x
+    return np.array([s - x, y] if k >= 4 else [x, y])
+
+
+def test_symmetries_move_the_image_as_they_move_its_points():
+    """A start/goal image under each of the 8 symmetries is the image drawn at the moved
+    points, and the 8 images of an asymmetric map are all different."""
+    s, rng = 16, np.random.default_rng(0)
+    start, goal = rng.uniform(1, s - 1, 2), rng.uniform(1, s - 1, 2)
+    img = infer.state_images(start[None], goal[None], s, 2.5)
+    occ = (rng.random((1, s, s, 1)) > 0.5).astype(np.float32)
+    seen = set()
+    for k in range(8):
+        moved = data.symmetry(img, np.array([k]))
+        want = infer.state_images(_moved(start, k, s)[None], _moved(goal, k, s)[None], s, 2.5)
+        np.testing.assert_array_equal(moved, want, err_msg=f"symmetry {k}")
+        seen.add(data.symmetry(occ, np.array([k])).tobytes())
+    assert len(seen) == 8
+
+
+def test_augmented_batches_resume_and_use_every_symmetry(built):
+    d = data.load(built[0], "train")
+    it = data.batches(d, jax.random.key(3), 4, augment=True)
+    seq = [next(it) for _ in range(3)]
+    again = next(data.batches(d, jax.random.key(3), 4, start=2, augment=True))
+    for k in seq[2]:
+        np.testing.assert_array_equal(again[k], seq[2][k])
+    plain = data.batches(d, jax.random.key(3), 4)
+    flat = [next(plain) for _ in range(3)]
+    pairs = [(a[k][i:i + 1], b[k][i:i + 1]) for a, b in zip(seq, flat, strict=True)
+             for k in ("map", "state", "heuristic") for i in range(4)]
+    # the same problems in the same order, each one turned or mirrored as a whole
+    for aug, orig in pairs:
+        assert any(np.array_equal(data.symmetry(orig, np.array([k])), aug) for k in range(8))
+    assert sum(np.array_equal(a, o) for a, o in pairs) < len(pairs)
+
+
 @pytest.mark.slow
 def test_a_build_killed_with_sigkill_then_rerun_equals_an_uninterrupted_one(built, tmp_path):
     import os

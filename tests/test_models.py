@@ -67,18 +67,19 @@ def test_step_two_consumes_step_one(gen, inputs):
     m, q, z = inputs
     (h, _), _ = eval_fn(v, z)
     step = HorizontalStep(
-        G.in_width, G.enc_widths, G.n_res, G.dec_widths, G.bn_momentum, train=False
+        G.in_width, G.enc_widths, G.n_res, G.dec_widths, G.bn_momentum, train=False,
+        stat_steps=G.T,
     )
     sv = {"params": v["params"]["step"], "batch_stats": v["batch_stats"]["step"]}
     C = G.enc_widths[-1]
     zero = jnp.zeros((B, S // 4, S // 4, C))
-    carry, (h1, _) = step.apply(sv, (zero, zero, z), q, m)
+    carry, (h1, _) = step.apply(sv, (zero, zero, z), q, m, 0)
     np.testing.assert_allclose(carry[2], h1)
-    _, (h2, _) = step.apply(sv, carry, q, m)
+    _, (h2, _) = step.apply(sv, carry, q, m, 1)
     np.testing.assert_allclose(h[0], h1, atol=1e-6)
     np.testing.assert_allclose(h[1], h2, atol=1e-6)
     # feeding z again instead of h_1 gives something else: the input matters
-    _, (h2_z, _) = step.apply(sv, (carry[0], carry[1], z), q, m)
+    _, (h2_z, _) = step.apply(sv, (carry[0], carry[1], z), q, m, 1)
     assert float(jnp.abs(h2_z - h2).max()) > 1e-5
 
 
@@ -89,8 +90,8 @@ def test_noise_reaches_every_step_and_T1_is_one_pass(gen, inputs):
     (h_other, _), _ = eval_fn(v, sample_noise(jax.random.key(9), z.shape, CFG.noise))
     diff = jnp.abs(h - h_other).max(axis=(1, 2, 3, 4))
     assert bool(jnp.all(diff > 1e-5)), diff  # z changes h_1 and, through it, h_2
-    G1 = dataclasses.replace(G, T=1, unroll=1)
-    h1, _ = G1.apply(v, q, m, z, train=False)  # params do not depend on T
+    G1 = dataclasses.replace(G, steps=1, unroll=1)
+    h1, _ = G1.apply(v, q, m, z, train=False)  # running fewer steps: the same first step
     assert h1.shape == (1, B, S, S, 1)
     np.testing.assert_allclose(h1[0], h[0], atol=1e-6)
 

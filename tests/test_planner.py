@@ -312,6 +312,31 @@ def test_heuristic_sampling_follows_the_mask():
     assert in_a.mean() == pytest.approx(0.75, abs=0.03)
 
 
+def test_heuristic_modes_weigh_cells_as_documented():
+    """proportional: h; free: h off the obstacles; threshold: uniform over free cells with
+    h > t. Sampled cell frequencies follow the weights."""
+    from rgm_jax.planner import sampling
+
+    h = jnp.asarray(np.array([[0.9, 0.1], [0.6, 0.3]], np.float32))
+    occ = jnp.asarray(np.array([[False, False], [True, False]]))
+    want = {"proportional": [0.9, 0.1, 0.6, 0.3], "free": [0.9, 0.1, 0.0, 0.3],
+            "threshold": [1.0, 0.0, 0.0, 0.0]}
+    u = jax.random.uniform(jax.random.key(1), (6000, 3))
+    for mode, w in want.items():
+        wts = sampling.heuristic_weights(h, occ, mode, 0.5)
+        np.testing.assert_allclose(np.asarray(wts).ravel(), w, err_msg=mode)
+        cdf = sampling.heuristic_cdf(wts)
+        pts = np.asarray(jax.vmap(lambda v, cdf=cdf: sampling.from_cdf(v, cdf, 2, 2))(u))
+        cell = np.floor(pts[:, 1]).astype(int) * 2 + np.floor(pts[:, 0]).astype(int)
+        freq = np.bincount(cell, minlength=4) / len(cell)
+        np.testing.assert_allclose(freq, np.array(w) / sum(w), atol=0.02, err_msg=mode)
+    with pytest.raises(ValueError, match="heuristic_mode"):
+        PlannerConfig(heuristic_mode="softmax")
+    # nothing above the threshold: the heuristic has no mass, the planner samples uniformly
+    assert float(sampling.heuristic_cdf(sampling.heuristic_weights(h, occ, "threshold",
+                                                                   0.95))[-1]) == 0.0
+
+
 def test_informed_samples_stay_in_the_ellipse():
     from rgm_jax.planner import sampling
 

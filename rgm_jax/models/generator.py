@@ -20,13 +20,16 @@ One *horizontal pass* G_h (the paper's term) is ``HorizontalStep``:
   stride-2 transposed conv: on XLA:CPU the transposed conv's gradient costs many times its
   forward; docs/status.md has the measurement.)
 
-``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): all weights are shared across
-steps (``variable_broadcast="params"``); the scan carry holds the two GRU hidden states and the
-previous output. BatchNorm statistics are threaded through the scan as a carried variable
+``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): the weights are shared across
+steps (``variable_broadcast="params"``), except, with ``step_gru``, the GRU blocks', which hold
+one row per step indexed by the scanned step index (``per_step.py``); the scan carry holds the
+two GRU hidden states and the previous output. BatchNorm statistics are threaded through the scan as a carried variable
 collection (``variable_carry="batch_stats"``): in train mode (``apply(..., mutable=
 ["batch_stats"])``) every step normalises with its own batch statistics and updates the running
 averages in sequence, exactly as T successive calls of one PyTorch module would; in eval mode
-the running averages are read and left unchanged. ``unroll`` is the scan's unroll factor (on
+the running averages are read and left unchanged. With ``step_stats`` every step keeps running
+averages of its own (step 1 sees noise, later steps see h: one average over all steps fits
+none of them, and eval mode then lost to train mode). ``unroll`` is the scan's unroll factor (on
 XLA:CPU the gradient of a rolled scan of convolutions is ~17x slower than unrolled, so the
 presets unroll fully).
 """
@@ -39,44 +42,66 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from rgm_jax.models.per_step import StepBatchNorm, StepConv
+
 
 class CBR(nn.Module):
-    """conv -> BatchNorm -> ReLU (``relu=False`` leaves the activation out)."""
+    """conv -> BatchNorm -> ReLU (``relu=False`` leaves the activation out).
+
+    ``stat_steps`` / ``weight_steps`` > 0 give the BatchNorm statistics / the conv kernel and
+    BatchNorm affine one row per recurrence step (``per_step.py``); with both 0 this is plain
+    ``nn.Conv`` + ``nn.BatchNorm``, the layout of checkpoints made before those existed."""
 
     features: int
     kernel: int = 3
     stride: int = 1
     relu: bool = True
     bn_momentum: float = 0.9
+    stat_steps: int = 0
+    weight_steps: int = 0
 
     @nn.compact
-    def __call__(self, x, train: bool):
-        x = nn.Conv(
-            self.features,
-            (self.kernel, self.kernel),
-            strides=(self.stride, self.stride),
-            padding="SAME",
-            use_bias=False,
-        )(x)
-        x = nn.BatchNorm(use_running_average=not train, momentum=self.bn_momentum)(x)
+    def __call__(self, x, train: bool, t=0):
+        if self.weight_steps:
+            x = StepConv(self.features, self.kernel, self.stride, use_bias=False,
+                         steps=self.weight_steps, name="Conv_0")(x, t)
+        else:
+            x = nn.Conv(
+                self.features,
+                (self.kernel, self.kernel),
+                strides=(self.stride, self.stride),
+                padding="SAME",
+                use_bias=False,
+            )(x)
+        if self.stat_steps or self.weight_steps:
+            x = StepBatchNorm(self.stat_steps, self.weight_steps, self.bn_momentum,
+                              name="BatchNorm_0")(x, t, train)
+        else:
+            x = nn.BatchNorm(use_running_average=not train, momentum=self.bn_momentum)(x)
         return nn.relu(x) if self.relu else x
 
 
 class ConvGRU(nn.Module):
     """Convolutional GRU: gates z, r = sigmoid(3x3 conv [x, h]); candidate = CBR([x, r * h]);
-    h' = (1 - z) * h + z * candidate. Returns h' (also the block's output)."""
+    h' = (1 - z) * h + z * candidate. Returns h' (also the block's output). ``weight_steps``
+    > 0: gates and candidate have weights of their own at each step (the paper's figure)."""
 
     features: int
     bn_momentum: float = 0.9
+    stat_steps: int = 0
+    weight_steps: int = 0
 
     @nn.compact
-    def __call__(self, x, h, train: bool):
-        gates = nn.Conv(2 * self.features, (3, 3), padding="SAME", name="gates")(
-            jnp.concatenate([x, h], axis=-1)
-        )
+    def __call__(self, x, h, train: bool, t=0):
+        xh = jnp.concatenate([x, h], axis=-1)
+        if self.weight_steps:
+            gates = StepConv(2 * self.features, steps=self.weight_steps, name="gates")(xh, t)
+        else:
+            gates = nn.Conv(2 * self.features, (3, 3), padding="SAME", name="gates")(xh)
         z, r = jnp.split(nn.sigmoid(gates), 2, axis=-1)
-        cand = CBR(self.features, bn_momentum=self.bn_momentum, name="candidate")(
-            jnp.concatenate([x, r * h], axis=-1), train
+        cand = CBR(self.features, bn_momentum=self.bn_momentum, stat_steps=self.stat_steps,
+                   weight_steps=self.weight_steps, name="candidate")(
+            jnp.concatenate([x, r * h], axis=-1), train, t
         )
         return (1.0 - z) * h + z * cand
 
@@ -84,11 +109,13 @@ class ConvGRU(nn.Module):
 class ResBlock(nn.Module):
     features: int
     bn_momentum: float = 0.9
+    stat_steps: int = 0
 
     @nn.compact
-    def __call__(self, x, train: bool):
-        y = CBR(self.features, bn_momentum=self.bn_momentum)(x, train)
-        y = CBR(self.features, relu=False, bn_momentum=self.bn_momentum)(y, train)
+    def __call__(self, x, train: bool, t=0):
+        kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps)
+        y = CBR(self.features, **kw)(x, train, t)
+        y = CBR(self.features, relu=False, **kw)(y, train, t)
         return nn.relu(x + y)
 
 
@@ -98,7 +125,8 @@ def _upsample2(x):
 
 
 class HorizontalStep(nn.Module):
-    """One horizontal pass G_h as a scan body: carry (g1, g2, x) -> carry', (h, logit)."""
+    """One horizontal pass G_h as a scan body: carry (g1, g2, x), step index i -> carry',
+    (h, logit). ``stat_steps`` / ``gru_steps``: rows of per-step statistics / GRU weights."""
 
     in_width: int
     enc_widths: Sequence[int]
@@ -106,30 +134,33 @@ class HorizontalStep(nn.Module):
     dec_widths: Sequence[int]
     bn_momentum: float
     train: bool
+    stat_steps: int = 0
+    gru_steps: int = 0
 
     @nn.compact
-    def __call__(self, carry, state_q, map_m):
+    def __call__(self, carry, state_q, map_m, i):
         g1, g2, x = carry
-        kw = dict(bn_momentum=self.bn_momentum)
+        kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps)
         t = self.train
         f = jnp.concatenate(
             [
-                CBR(self.in_width, name="enc_q", **kw)(state_q, t),
-                CBR(self.in_width, name="enc_m", **kw)(map_m, t),
-                CBR(self.in_width, name="enc_z", **kw)(x, t),
+                CBR(self.in_width, name="enc_q", **kw)(state_q, t, i),
+                CBR(self.in_width, name="enc_m", **kw)(map_m, t, i),
+                CBR(self.in_width, name="enc_z", **kw)(x, t, i),
             ],
             axis=-1,
         )
         for j, (w, s) in enumerate(zip(self.enc_widths, (2, 2, 1), strict=True)):
-            f = CBR(w, stride=s, name=f"enc_{j}", **kw)(f, t)
-        g1 = ConvGRU(self.enc_widths[-1], name="gru1", **kw)(f, g1, t)
+            f = CBR(w, stride=s, name=f"enc_{j}", **kw)(f, t, i)
+        gru = dict(kw, weight_steps=self.gru_steps)
+        g1 = ConvGRU(self.enc_widths[-1], name="gru1", **gru)(f, g1, t, i)
         y = g1
         for j in range(self.n_res):
-            y = ResBlock(self.enc_widths[-1], name=f"res_{j}", **kw)(y, t)
-        g2 = ConvGRU(self.enc_widths[-1], name="gru2", **kw)(y, g2, t)
+            y = ResBlock(self.enc_widths[-1], name=f"res_{j}", **kw)(y, t, i)
+        g2 = ConvGRU(self.enc_widths[-1], name="gru2", **gru)(y, g2, t, i)
         y = g2
         for j, w in enumerate(self.dec_widths):
-            y = CBR(w, name=f"dec_{j}", **kw)(_upsample2(y), t)
+            y = CBR(w, name=f"dec_{j}", **kw)(_upsample2(y), t, i)
         logit = nn.Conv(1, (3, 3), padding="SAME", name="out")(y)
         h = nn.sigmoid(logit)
         return (g1, g2, h), (h, logit)
@@ -139,8 +170,13 @@ class Generator(nn.Module):
     """G(z | m, q): T recurrent horizontal passes.
 
     ``__call__(state_q [B,s,s,2], map_m [B,s,s,1], z [B,s,s,1], train)`` returns
-    ``(h, logits)``, both ``[T, B, s, s, 1]`` (channels last, like the dataset's heuristic);
+    ``(h, logits)``, both ``[steps, B, s, s, 1]`` (channels last, like the dataset's heuristic);
     ``h = sigmoid(logits)`` in [0, 1]. Step 1 reads z, step i > 1 reads h_{i-1}.
+
+    ``T`` is the number of steps the model is trained with and sizes its per-step rows:
+    ``step_stats`` gives every step its own BatchNorm running averages, ``step_gru`` its own
+    GRU weights (``per_step.py``). ``steps`` (None: T) is how many steps to run; a step past
+    T reuses step T's rows (inference with T_infer > T).
     """
 
     in_width: int = 8
@@ -150,6 +186,9 @@ class Generator(nn.Module):
     T: int = 2
     unroll: int = 1
     bn_momentum: float = 0.9
+    step_stats: bool = False
+    step_gru: bool = False
+    steps: int | None = None
 
     @nn.compact
     def __call__(self, state_q, map_m, z, train: bool = True):
@@ -157,6 +196,7 @@ class Generator(nn.Module):
         B, H, W, _ = map_m.shape
         assert H % 4 == 0 and W % 4 == 0, "the encoder downsamples by 4"
         C = self.enc_widths[-1]
+        n = self.T if self.steps is None else self.steps
         hid = jnp.zeros((B, H // 4, W // 4, C), map_m.dtype)
         # The statistics are a scan carry only where they change: in a train-mode apply with
         # ``mutable=["batch_stats"]``. At init (a carry cannot create them; BatchNorm leaves
@@ -167,9 +207,9 @@ class Generator(nn.Module):
             variable_broadcast="params" if carry_stats else ["params", "batch_stats"],
             variable_carry="batch_stats" if carry_stats else False,
             split_rngs={"params": False},
-            in_axes=(nn.broadcast, nn.broadcast),
-            length=self.T,
-            unroll=self.unroll,
+            in_axes=(nn.broadcast, nn.broadcast, 0),
+            length=n,
+            unroll=min(self.unroll, n),
         )
         step = Step(
             self.in_width,
@@ -178,9 +218,12 @@ class Generator(nn.Module):
             tuple(self.dec_widths),
             self.bn_momentum,
             train,
+            self.T if self.step_stats else 0,
+            self.T if self.step_gru else 0,
             name="step",
         )
-        _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m)
+        _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m,
+                              jnp.arange(n, dtype=jnp.int32))
         return h, logits
 
 

@@ -31,6 +31,10 @@ class PlannerConfig:
     goal_radius: float = 1.5  # nodes this close to the goal try to connect to it
     goal_bias: float = 0.05  # probability of sampling the goal itself (OMPL's default)
     heuristic_prob: float = 0.6  # probability of sampling from the heuristic (1 - the paper's P_h)
+    # How a heuristic becomes a distribution over cells (sampling.heuristic_weights): in
+    # proportion to h, to h on free cells, or uniform over free cells with h > threshold.
+    heuristic_mode: Literal["proportional", "free", "threshold"] = "proportional"
+    heuristic_threshold: float = 0.5
     neighbors: Literal["radius", "knn"] = "radius"
     k_near: int = 32  # static cap on the near set: the first k_near (oldest) nodes in the radius
     rewire_factor: float = 1.1  # OMPL's rewireFactor
@@ -79,6 +83,11 @@ class PlannerConfig:
             v = getattr(self, f)
             if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
                 bad(f, "must be a probability in [0, 1]")
+        if self.heuristic_mode not in ("proportional", "free", "threshold"):
+            bad("heuristic_mode", "must be 'proportional', 'free' or 'threshold'")
+        if not (isinstance(self.heuristic_threshold, int | float)
+                and 0.0 <= self.heuristic_threshold < 1.0):
+            bad("heuristic_threshold", "must be in [0, 1)")
         if self.cost_update not in ("relax", "doubling"):
             bad("cost_update", "must be 'relax' or 'doubling'")
         if any(not (r >= 1.0) for r in self.target_ratios):

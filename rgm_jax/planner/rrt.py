@@ -288,7 +288,8 @@ def plan_one(
     if cfg.uses_heuristic:
         if heuristic_HxW is None:
             raise ValueError(f"algorithm {cfg.algorithm!r} needs a heuristic")
-        cdf = sampling.heuristic_cdf(heuristic_HxW)
+        cdf = sampling.heuristic_cdf(sampling.heuristic_weights(
+            heuristic_HxW, occ_HxW, cfg.heuristic_mode, cfg.heuristic_threshold))
     else:
         cdf = jnp.zeros((1,), jnp.float32)
     opt_cost = jnp.asarray(opt_cost, jnp.float32)

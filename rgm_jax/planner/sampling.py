@@ -16,6 +16,29 @@ def uniform(u_2: jax.Array, H: int, W: int) -> jax.Array:
     return u_2 * jnp.array([W, H], jnp.float32)
 
 
+HEURISTIC_MODES = ("proportional", "free", "threshold")
+
+
+def heuristic_weights(heuristic_HxW: jax.Array, occ_HxW: jax.Array, mode: str,
+                      threshold: float) -> jax.Array:
+    """The mass ``from_cdf`` samples cells by, from a heuristic in [0, 1]:
+
+    - ``proportional``: h itself (the paper): the faint background over thousands of cells,
+      obstacles included, draws part of the heuristic's samples;
+    - ``free``: h on free cells only;
+    - ``threshold``: uniform over the free cells with h > ``threshold``.
+    """
+    h = jnp.maximum(heuristic_HxW.astype(jnp.float32), 0.0)
+    if mode == "proportional":
+        return h
+    free = ~occ_HxW.astype(bool)
+    if mode == "free":
+        return jnp.where(free, h, 0.0)
+    if mode == "threshold":
+        return (free & (h > threshold)).astype(jnp.float32)
+    raise ValueError(f"heuristic mode {mode!r}: expected one of {HEURISTIC_MODES}")
+
+
 def heuristic_cdf(heuristic_HxW: jax.Array) -> jax.Array:
     """Flat cumulative mass of a non-negative mask, ``[H * W]``; sampled by ``from_cdf``."""
     return jnp.cumsum(jnp.maximum(heuristic_HxW, 0.0).reshape(-1).astype(jnp.float32))
