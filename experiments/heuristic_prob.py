@@ -1,14 +1,15 @@
-"""How often should HRRT* sample the heuristic? A sweep the paper leaves as future work.
+"""How should HRRT* sample the heuristic: how often, and from which distribution?
 
 On ``--per-family`` problems of every family of the dataset's ``--split`` (val: this is a
-choice), HRRT* with the
-``small`` checkpoint's heuristic at each ``heuristic_prob`` (the probability of a heuristic
-sample; the paper's P_h = 1 - heuristic_prob), against RRT* on the same seeds: the median
-speedups (iterations to the first solution, to within 5 % of the optimum) over all problems
-and the share of runs within 5 % at the budget. One more row per ``--masked`` probability:
-the same heuristic with its obstacle cells zeroed (free at inference: the planner has the map),
-so no heuristic sample is wasted inside an obstacle. Writes results/heuristic_prob.{json,md},
-with the value ``choose`` picks.
+choice), HRRT* with a checkpoint's heuristic at each ``heuristic_prob`` (the probability of a
+heuristic sample; the paper's P_h = 1 - heuristic_prob), against RRT* on the same seeds: the
+median speedups (iterations to the first solution, to within 5 % of the optimum) over all
+problems and the share of runs that reach each target at the budget. The rows of ``--probs``
+sample cells in proportion to h (the paper); one more row per ``--modes`` x ``--mode-probs``
+samples with another ``PlannerConfig.heuristic_mode``: ``free`` (h on free cells only: the
+planner has the map, so no heuristic sample need land in an obstacle) or ``threshold``
+(uniform over the free cells with h > 0.5). Writes results/heuristic_prob.{json,md}, with the
+row ``choose`` picks.
 
     python experiments/heuristic_prob.py --data data/small_v2_corridor --split val
 """
@@ -26,7 +27,7 @@ split_cpu_into_devices()  # before jax loads: plan_batch shards the problems ove
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, infer  # noqa: E402
+from rgm_jax import checkpoint, eval_suite, evaluate  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
 from rgm_jax.results import ProblemSet  # noqa: E402
 
@@ -41,8 +42,10 @@ def main() -> None:
                     help="a choice: made on val (default)")
     ap.add_argument("--iterations", type=int, default=evaluate.EvalConfig.iterations)
     ap.add_argument("--probs", default="0.2,0.4,0.6,0.8,0.95")
-    ap.add_argument("--masked", default="0.6,0.95", help="heuristic_prob values also run with "
-                    "the heuristic masked to free cells ('' for none)")
+    ap.add_argument("--modes", default="free,threshold",
+                    help="heuristic modes besides 'proportional' ('' for none)")
+    ap.add_argument("--mode-probs", default="0.6,0.95",
+                    help="the heuristic_prob values the other modes run at")
     ap.add_argument("--out", default="experiments/results")
     a = ap.parse_args()
 
@@ -58,13 +61,14 @@ def main() -> None:
                                      disk_radius=checkpoint.disk_radius(meta))
     base, h, opt = res.runs["rrt_star"], res.heuristic, res.opt_cost
     k_plan = jax.random.split(key)[1]  # the key evaluate_problems planned RRT* with
-    free = ~infer.model_maps(occ, h.shape[-1])
-    runs = [(f"{float(x):g}", float(x), h) for x in a.probs.split(",")]
-    runs += [(f"{float(x):g} masked", float(x), h * free) for x in a.masked.split(",") if x]
+    runs = [(f"{float(x):g}", float(x), "proportional") for x in a.probs.split(",")]
+    runs += [(f"{float(x):g} {mode}", float(x), mode) for mode in a.modes.split(",") if mode
+             for x in a.mode_probs.split(",")]
     rows = {}
-    for name, p, hh in runs:
-        r = evaluate.planning_runs(occ, start, goal, hh, opt, "hrrt_star",
-                                   dataclasses.replace(cfg, heuristic_prob=p), k_plan)
+    for name, p, mode in runs:
+        r = evaluate.planning_runs(occ, start, goal, h, opt, "hrrt_star",
+                                   dataclasses.replace(cfg, heuristic_prob=p,
+                                                       heuristic_mode=mode), k_plan)
         rows[name] = dict(
             first_solution_speedup=evaluate.speedup(base.first_iter, r.first_iter, key,
                                                     cfg.iterations, map_id_B=res.map_id),
@@ -74,6 +78,7 @@ def main() -> None:
         )
         print(name, rows[name])
     summ = to_json(dict(problems=int(len(occ)), seeds=a.seeds, split=a.split, data=str(a.data),
+                        checkpoint=str(a.checkpoint),
                         iterations=a.iterations, checkpoint_step=meta["step"],
                         rrt_star_within_5pct=float(np.isfinite(base.near_optimal).mean()),
                         sweep=rows))
@@ -89,10 +94,11 @@ FIRST_PATH_TOL = 0.02
 
 
 def choose(summ: dict, tol: float = FIRST_PATH_TOL) -> str:
-    """The largest plain (unmasked) heuristic_prob whose first-path success at the budget is
-    at most ``tol`` below RRT*'s."""
-    ok = [(float(p), p) for p, r in summ["sweep"].items() if "masked" not in p
-          and r["first_solution_speedup"]["success_new"]
+    """Of the rows whose first-path success at the budget is at most ``tol`` below RRT*'s,
+    the one with the largest median speedup to within 5 % (with proportional sampling alone
+    that is the largest such heuristic_prob: the speedup grows with it)."""
+    ok = [(r["near_optimal_speedup"]["median"] or 0.0, p) for p, r in summ["sweep"].items()
+          if r["first_solution_speedup"]["success_new"]
           >= r["first_solution_speedup"]["success_base"] - tol]
     return max(ok)[1] if ok else "none"
 
@@ -103,8 +109,9 @@ def markdown(summ: dict) -> str:
     md = [f"{summ['problems']} {summ.get('split', 'test')} problems (every family), "
           f"{summ['seeds']} seeds, {summ['iterations']} iterations. RRT*'s success at the "
           f"budget: first path {base:.1%}, within 5 % {summ['rrt_star_within_5pct']:.1%}. "
-          f"Chosen: **{choose(summ)}**, the largest heuristic_prob whose first-path success "
-          f"stays within {FIRST_PATH_TOL * 100:.0f} points of RRT*'s.", "",
+          f"Checkpoint `{summ.get('checkpoint', 'checkpoints/small')}`. "
+          f"Chosen: **{choose(summ)}**, the fastest to within 5 % (median) of the rows whose "
+          f"first-path success stays within {FIRST_PATH_TOL * 100:.0f} points of RRT*'s.", "",
           "| heuristic_prob | first-solution speedup | within-5 % speedup | success first | "
           "success 5 % |", "| --- | --- | --- | --- | --- |"]
     for p, r in sw.items():
@@ -113,6 +120,7 @@ def markdown(summ: dict) -> str:
                   f"{r['first_solution_speedup']['success_new']:.1%} | "
                   f"{r['near_optimal_speedup']['success_new']:.1%} |")
     return "\n".join(md) + "\n"
+
 
 if __name__ == "__main__":
     main()

@@ -272,7 +272,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
-                              heuristic_prob=a.heuristic_prob, ompl_problems=a.ompl_problems)
+                              heuristic_prob=a.heuristic_prob, heuristic_mode=a.heuristic_mode,
+                              ompl_problems=a.ompl_problems)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
         gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
@@ -408,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--iterations", type=int, default=6000,
                     help="planning budget (chosen on validation: experiments/budget.py)")
     ev.add_argument("--heuristic-prob", type=float, default=0.6)
+    ev.add_argument("--heuristic-mode", default="proportional",
+                    choices=("proportional", "free", "threshold"),
+                    help="HRRT*'s sampling distribution (PlannerConfig.heuristic_mode)")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--ompl-problems", type=int, default=4,
                     help="problems per set also run with OMPL's RRTstar (0: none)")

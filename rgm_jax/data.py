@@ -102,7 +102,7 @@ PRESETS = {
         "paper",
         _parts((200, 83, 112), (20, 50, 20), 20, 10),
         plan_res=201,
-        gt=GroundTruthConfig(iterations=30000),
+        gt=GroundTruthConfig(iterations=30000, downsample="max"),
     ),
 }
 
@@ -194,7 +194,7 @@ def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range, attempts=None
     mask, quality = ground_truth.compute(occ_M[owner], start, goal, k_gt, cfg.gt)
     keep = (quality >= cfg.gt.min_success) & mask.any(axis=(1, 2))
     maps_model = model_maps(occ_M, s)
-    heur = ground_truth.to_model_res(mask[keep], s) * ~maps_model[owner[keep]]
+    heur = ground_truth.to_model_res(mask[keep], s, cfg.gt.downsample) * ~maps_model[owner[keep]]
     arrays = dict(
         maps=occ_M,
         maps_model=maps_model,
@@ -230,6 +230,20 @@ def _write_npz_atomic(path: Path, arrays: dict) -> str:
     return digest
 
 
+# Config fields added after datasets were built with this format, and the value that
+# reproduces those builds: a manifest without one is the same config with it.
+_ADDED_FIELDS = {("gt", "downsample"): "area"}
+
+
+def _upgraded(config: dict | None) -> dict | None:
+    if config is None:
+        return None
+    out = json.loads(json.dumps(config))
+    for (sec, k), v in _ADDED_FIELDS.items():
+        out.setdefault(sec, {}).setdefault(k, v)
+    return out
+
+
 def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> dict:
     """Build (or finish building) the dataset in ``out``; returns the manifest.
 
@@ -245,7 +259,7 @@ def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> 
     done = {}
     if mpath.exists():
         old = json.loads(mpath.read_text())
-        if old.get("config") != cfg.to_json():
+        if _upgraded(old.get("config")) != cfg.to_json():
             raise ValueError(
                 f"{mpath}: built with another config (preset "
                 f"{old.get('config', {}).get('name')!r}); use a new --out"

@@ -221,7 +221,8 @@ def markdown(summ) -> str:
         summ = to_json(summ)
     cfg = summ["config"]
     lines = [f"Seeds {cfg['seeds']} per problem and method, a budget of {cfg['iterations']} "
-             f"iterations, heuristic_prob {cfg['heuristic_prob']}. Runs that miss the budget "
+             f"iterations, heuristic_prob {cfg['heuristic_prob']}, sampling "
+             f"{cfg.get('heuristic_mode', 'proportional')}. Runs that miss the budget "
              "are censored there: speedup = median over problems of (RRT*'s restricted mean "
              "iterations / the method's), 95 % two-level bootstrap interval (maps, then runs); "
              "every method on the same problems. Success = share of runs within the budget. "

@@ -61,6 +61,7 @@ class EvalConfig:
     iterations: int = 6000  # chosen on validation: experiments/budget.py, docs/config.md
     step: float = 3.0
     heuristic_prob: float = 0.6  # HRRT* samples the heuristic with this probability
+    heuristic_mode: str = "proportional"  # how (PlannerConfig.heuristic_mode)
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)
     n_boot: int = 2000
     seed: int = 0
@@ -124,7 +125,8 @@ def optimal_costs(occ_BxHxW, start_Bx2, goal_Bx2) -> np.ndarray:
 def planner_config(algorithm: str, cfg: EvalConfig) -> PlannerConfig:
     return PlannerConfig(algorithm=algorithm, iterations=cfg.iterations,
                          max_nodes=cfg.iterations + 1, step=cfg.step,
-                         heuristic_prob=cfg.heuristic_prob, target_ratios=cfg.target_ratios,
+                         heuristic_prob=cfg.heuristic_prob, heuristic_mode=cfg.heuristic_mode,
+                         heuristic_threshold=cfg.threshold, target_ratios=cfg.target_ratios,
                          keep_tree=False, max_path=2)
 
 

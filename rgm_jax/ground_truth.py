@@ -26,6 +26,10 @@ class GroundTruthConfig:
     map side (3 cells at 64 x 64), paths drawn ``line_width`` cells wide. A problem is kept
     only if at least ``min_success`` of its runs found a path within the budget (its mask is the
     union of those paths); the others are dropped and reported with their success rate.
+
+    ``downsample``: how a mask planned on a finer grid reaches the model's (``to_model_res``).
+    "area" averages, so a one-cell path on a 201 grid comes out at 0.16-0.30 on a 64 grid and
+    passes ``> 0.5`` only where paths overlap; "max" marks every model cell a path crosses.
     """
 
     method: Literal["rrt50", "corridor"] = "rrt50"
@@ -36,12 +40,15 @@ class GroundTruthConfig:
     min_success: float = 0.9
     eps: float = 0.1
     max_path: int = 512  # path points kept per run; a longer path counts as a failed run
+    downsample: Literal["area", "max"] = "area"
 
     def __post_init__(self):
         if self.method not in ("rrt50", "corridor"):
             raise ValueError(f"GroundTruthConfig.method={self.method!r}: 'rrt50' or 'corridor'")
         if self.runs < 1 or self.iterations < 100 or self.iterations % 100:
             raise ValueError("GroundTruthConfig: runs >= 1 and iterations a multiple of 100")
+        if self.downsample not in ("area", "max"):
+            raise ValueError(f"GroundTruthConfig.downsample={self.downsample!r}: 'area' or 'max'")
         if not (0 < self.min_success <= 1) or self.line_width < 1 or self.eps < 0:
             raise ValueError("GroundTruthConfig: min_success in (0, 1], line_width >= 1, eps >= 0")
 
@@ -129,11 +136,24 @@ def compute(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig):
     return corridor(occ_PxHxW, start_Px2, goal_Px2, cfg)
 
 
-def to_model_res(x_PxHxW: np.ndarray, size: int) -> np.ndarray:
-    """Area-resample masks or maps ``[P, H, W]`` to ``[P, size, size]`` float32 in [0, 1]."""
+def to_model_res(x_PxHxW: np.ndarray, size: int, mode: str = "area") -> np.ndarray:
+    """Masks or maps ``[P, H, W]`` at ``[P, size, size]``, float32 in [0, 1] (H, W >= size).
+
+    "area": antialiased (area-weighted) resampling. "max": each model cell takes the largest
+    value of the fine cells whose centres it contains (the fine cells partition the model
+    cells, so every fine cell that is set sets exactly one model cell)."""
     x = np.asarray(x_PxHxW, np.float32)
+    if mode not in ("area", "max"):
+        raise ValueError(f"to_model_res mode={mode!r}: 'area' or 'max'")
     if x.shape[1:] == (size, size):
         return x
+    if mode == "max":
+        if min(x.shape[1:]) < size:
+            raise ValueError(f"to_model_res: max-pooling needs a grid at least {size} cells a "
+                             f"side, got {x.shape[1:]}")
+        firsts = [np.searchsorted((np.arange(n) + 0.5) * size / n, np.arange(size))
+                  for n in x.shape[1:]]
+        return np.maximum.reduceat(np.maximum.reduceat(x, firsts[0], axis=1), firsts[1], axis=2)
     y = jax.image.resize(jnp.asarray(x), (x.shape[0], size, size), "linear", antialias=True)
     return np.clip(np.asarray(y), 0.0, 1.0)
 

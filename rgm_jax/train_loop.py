@@ -120,12 +120,17 @@ def _resolved(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, manife
     )
 
 
+# Run fields a resume may change: they decide how long the run goes on and what it writes
+# down, never what a step computes.
+RESUMABLE = ("steps", "save_every", "keep", "eval_every", "figure_every")
+
+
 def _check_same_run(old: dict, new: dict, path: Path) -> None:
-    """A resumed run must be the run that was started (only ``run.steps`` may grow)."""
+    """A resumed run must be the run that was started (only ``RESUMABLE`` fields may change)."""
     diff = []
     for sec in ("run", "model", "hyper", "data"):
         for k in sorted(set(old.get(sec, {})) | set(new[sec])):
-            if sec == "run" and k == "steps":
+            if sec == "run" and k in RESUMABLE:
                 continue
             a, b = old.get(sec, {}).get(k), new[sec].get(k)
             if a != b and not (isinstance(a, float) and isinstance(b, float)

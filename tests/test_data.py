@@ -124,6 +124,16 @@ def test_other_config_in_the_same_folder_is_refused(built, tmp_path):
 
     with pytest.raises(ValueError, match="another config"):
         data.build(dataclasses.replace(CFG, seed=1), copy, progress=False)
+    # a manifest written before GroundTruthConfig.downsample existed is the same config
+    m = json.loads((copy / "manifest.json").read_text())
+    del m["config"]["gt"]["downsample"]
+    (copy / "manifest.json").write_text(json.dumps(m))
+    before = _files(copy)
+    data.build(CFG, copy, progress=False)
+    assert _files(copy) == before
+    with pytest.raises(ValueError, match="another config"):
+        data.build(dataclasses.replace(CFG, gt=dataclasses.replace(CFG.gt, downsample="max")),
+                   copy, progress=False)
 
 
 def test_batches(built):
@@ -172,6 +182,26 @@ def test_state_images_are_disks():
     assert img.shape == (1, 16, 16, 2)
     assert img[0, 2, 4, 0] == 1 and img[0, 2, 6, 0] == 0 and img[0, 2, 4, 1] == 0
     assert img[0, ..., 1].sum() == 4  # the 4 centres within 1 cell of a grid vertex
+
+
+def test_one_path_planned_at_201_is_above_one_half_at_64():
+    """The paper preset's ground truth: a single one-cell path on the 201 x 201 planning grid
+    sets every 64 x 64 model cell it crosses (max-pooling), where area resampling leaves
+    most of them below 0.5."""
+    rng = np.random.default_rng(0)
+    occ = np.zeros((201, 201), bool)
+    pts = np.cumsum(rng.uniform(-25, 25, (12, 2)), axis=0) + 100
+    path = np.clip(pts, 0, 200.9)
+    mask = ground_truth._paint_paths(occ, [path], 1.0)
+    up = ground_truth.to_model_res(mask[None], 64, "max")[0]
+    r, c = np.nonzero(mask)
+    crossed = np.zeros((64, 64), bool)
+    crossed[((r + 0.5) * 64 / 201).astype(int), ((c + 0.5) * 64 / 201).astype(int)] = True
+    np.testing.assert_array_equal(up > 0.5, crossed)
+    assert ground_truth.connects(up > 0.5, path[0] * 64 / 201, path[-1] * 64 / 201)
+    area = ground_truth.to_model_res(mask[None], 64)[0]
+    assert (area[crossed] > 0.5).mean() < 0.2
+    assert data.PRESETS["paper"].gt.downsample == "max"
 
 
 def _moved(p_2, k, s):

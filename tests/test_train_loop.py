@@ -64,8 +64,12 @@ def test_resume_repeats_the_uninterrupted_run_bit_for_bit(dataset, full_run, tmp
     with pytest.raises(ValueError, match="hyper.lr_g"):
         train_loop.fit(tiny.run, tiny.model, tiny.hyper.replace(lr_g=1e-3), dataset, out,
                        resume=True, progress=False)
-    again = train_loop.fit(tiny.run, tiny.model, tiny.hyper, dataset, out, resume=True,
-                           progress=False)
+    with pytest.raises(ValueError, match="run.augment"):
+        train_loop.fit(dataclasses.replace(tiny.run, augment=True), tiny.model, tiny.hyper,
+                       dataset, out, resume=True, progress=False)
+    # how long it goes on and how much it keeps may change: the steps stay the same
+    again = train_loop.fit(dataclasses.replace(tiny.run, keep=5), tiny.model, tiny.hyper,
+                           dataset, out, resume=True, progress=False)
     assert again["step"] == 6
     assert all(np.array_equal(a, b) for a, b in zip(run_files.leaves(again["state"]),
                                                     run_files.leaves(res["state"]), strict=True))

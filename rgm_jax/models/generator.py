@@ -23,15 +23,15 @@ One *horizontal pass* G_h (the paper's term) is ``HorizontalStep``:
 ``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): the weights are shared across
 steps (``variable_broadcast="params"``), except, with ``step_gru``, the GRU blocks', which hold
 one row per step indexed by the scanned step index (``per_step.py``); the scan carry holds the
-two GRU hidden states and the previous output. BatchNorm statistics are threaded through the scan as a carried variable
-collection (``variable_carry="batch_stats"``): in train mode (``apply(..., mutable=
-["batch_stats"])``) every step normalises with its own batch statistics and updates the running
-averages in sequence, exactly as T successive calls of one PyTorch module would; in eval mode
-the running averages are read and left unchanged. With ``step_stats`` every step keeps running
-averages of its own (step 1 sees noise, later steps see h: one average over all steps fits
-none of them, and eval mode then lost to train mode). ``unroll`` is the scan's unroll factor (on
-XLA:CPU the gradient of a rolled scan of convolutions is ~17x slower than unrolled, so the
-presets unroll fully).
+two GRU hidden states and the previous output. BatchNorm statistics are threaded through the
+scan as a carried variable collection (``variable_carry="batch_stats"``): in train mode
+(``apply(..., mutable=["batch_stats"])``) every step normalises with its own batch statistics
+and updates the running averages in sequence, exactly as T successive calls of one PyTorch
+module would; in eval mode the running averages are read and left unchanged. With ``step_stats``
+every step keeps running averages of its own (step 1 sees noise, later steps see h: one average
+over all steps fits none of them, and eval mode then lost to train mode). ``unroll`` is the
+scan's unroll factor (on XLA:CPU the gradient of a rolled scan of convolutions is ~17x slower
+than unrolled, so the presets unroll fully).
 """
 
 from __future__ import annotations

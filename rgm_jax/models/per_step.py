@@ -65,7 +65,7 @@ class StepBatchNorm(nn.Module):
         scale = _row(self.param("scale", nn.initializers.ones, aff_shape), na, t)
         bias = _row(self.param("bias", nn.initializers.zeros, aff_shape), na, t)
         if train:
-            xf = x.astype(jnp.float32)
+            xf = x.astype(jnp.promote_types(jnp.float32, x.dtype))  # float64 stays float64
             axes = tuple(range(x.ndim - 1))
             mean = xf.mean(axes)
             var = jnp.maximum(jnp.square(xf).mean(axes) - jnp.square(mean), 0.0)
