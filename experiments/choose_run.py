@@ -32,11 +32,6 @@ from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # no
 from rgm_jax.results import ProblemSet  # noqa: E402
 
 
-def _load(spec: str):
-    path, _, step = spec.partition("@")
-    return checkpoint.load(path, int(step) if step else None)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", action="append", required=True,
@@ -66,7 +61,7 @@ def main() -> None:
     base = None
     rows = []
     for spec in a.checkpoint:
-        state, meta = _load(spec)
+        state, meta = checkpoint.load_spec(spec)
         methods = ("hrrt_star",) if base is not None else ("rrt_star", "hrrt_star")
         res = evaluate.evaluate_problems(state, ps, key, cfg=cfg, methods=methods,
                                          disk_radius=checkpoint.disk_radius(meta))

@@ -34,7 +34,7 @@ from rgm_jax.results import ProblemSet  # noqa: E402
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", default="checkpoints/small")
+    ap.add_argument("--checkpoint", default="checkpoints/small", help="DIR or DIR@STEP")
     ap.add_argument("--data", required=True)
     ap.add_argument("--per-family", type=int, default=12)
     ap.add_argument("--seeds", type=int, default=8)
@@ -49,7 +49,7 @@ def main() -> None:
     ap.add_argument("--out", default="experiments/results")
     a = ap.parse_args()
 
-    state, meta = checkpoint.load(a.checkpoint)
+    state, meta = checkpoint.load_spec(a.checkpoint)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split)
     cat = lambda k: np.concatenate([getattr(s, k) for s in sets.values()])  # noqa: E731
     occ, start, goal = cat("occ"), cat("start"), cat("goal")

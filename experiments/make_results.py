@@ -21,17 +21,50 @@ SECTIONS = [
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
-    ("The paper's four-map experiment",
-     "python experiments/four_maps.py --data data/small_v2_corridor --iterations 6000",
+    ("Choosing the run: 600-step pilots on validation",
+     "python experiments/choose_run.py --data data/small_v2_corridor --split val "
+     "--per-family 32 --seeds 3 --checkpoint checkpoints/small_v1 --checkpoint RUN_A@600 ... "
+     "--name pilots", "pilots.md", [],
+     "Four `small` runs of 600 steps from the same seed on the `small` dataset (corridor "
+     "ground truth): A per-step BatchNorm statistics (the new default), B A + the 8 "
+     "symmetries as augmentation, C A + per-step GRU weights, E A with statistics shared "
+     "across steps (as `small_v1`); `small_v1` (the previous shipped model, 5000 steps on 79 "
+     "maps) for reference. A was chosen and trained on (`checkpoints/small/README.md`)."),
+    ("Choosing the checkpoint step on validation",
+     "python experiments/choose_run.py --data data/small_v2_corridor --split val "
+     "--per-family 16 --seeds 2 --checkpoint CANDIDATE ... --name checkpoint_step",
+     "checkpoint_step.md", [],
+     "Run A's steps 1800, 2400 and 3000, each exported with statistics recomputed over 64 "
+     "training batches (`rgm-jax export --recompute-stats 64`): the shipped step is chosen "
+     "here, by planning gain, not by IoU."),
+    ("The recurrence step by step, eval against train mode",
+     "python experiments/recurrence.py --data data/small_v2_corridor --split val "
+     "--checkpoint checkpoints/small_v1 --checkpoint RUN_A ... --name recurrence",
+     "recurrence.md", [],
+     "IoU of every step's heuristic with the ground truth, with running averages (eval), and "
+     "with each batch's own statistics (train), for the previous model and the pilots; steps "
+     "past T show what T_infer > T would give."),
+    ("Recomputed statistics",
+     "python experiments/recurrence.py --data data/small_v2_corridor --split val "
+     "--checkpoint RUN_A@600 --extra 0 --recompute 64 --name recurrence_recomputed",
+     "recurrence_recomputed.md", [],
+     "Pilot A with its running averages, with statistics recomputed at its final params over "
+     "64 training batches (`train.recompute_stats`), and in train mode."),
+    ("How to sample the heuristic: how often and from which distribution, on validation",
+     "python experiments/heuristic_prob.py --checkpoint RUN_A@600 --data "
+     "data/small_v2_corridor --split val --per-family 12 --seeds 4",
+     "heuristic_prob.md", [],
+     "HRRT* with pilot A's heuristic at several heuristic_prob (1 - the paper's P_h) and three "
+     "sampling distributions (`PlannerConfig.heuristic_mode`): the evaluation's are chosen "
+     "here."),
+    ("The paper's four-map experiment (the previous model)",
+     "python experiments/four_maps.py --checkpoint checkpoints/small_v1 --data "
+     "data/small_v2_corridor --iterations 6000",
      "four_maps.md", ["four_maps.png", "four_maps_box.png"],
      "120 runs per method on one problem from each of four families, from the test split of "
-     "the `small` dataset (corridor build; the oracle is the corridor)."),
-    ("How often to sample the heuristic, chosen on validation",
-     "python experiments/heuristic_prob.py --data data/small_v2_rrt50 --split val",
-     "heuristic_prob.md", [],
-     "HRRT* with the model's heuristic at several heuristic_prob (1 - the paper's P_h), on "
-     "the validation split: the evaluation's heuristic_prob is chosen here."),
-    ("Ablations at a short budget",
+     "the `small` dataset (corridor build; the oracle is the corridor). Made with the "
+     "previous model, `small_v1`; not yet rerun for the new one."),
+    ("Ablations at a short budget (the previous data)",
      "python experiments/ablations.py --data data/small_v1 --split test --iterations 4000 "
      "--steps 400 --per-family 8",
      "ablations.md", [],

@@ -26,7 +26,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import checkpoint, eval_suite, evaluate, infer, machine, train
+from rgm_jax import checkpoint, data, eval_suite, evaluate, infer, machine, train
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic
 from rgm_jax.models import sample_noise
 
@@ -52,8 +52,18 @@ def _scores(h_TxBxSxS, occ_model, s_model, g_model, oracle):
     return out
 
 
-def run_checkpoint(path: str, sets: dict, extra: int, batch: int, key) -> dict:
-    state, meta = checkpoint.load(path)
+def _recomputed(state, data_dir, n: int, batch_size: int, radius: float, key):
+    """``state`` with its statistics re-estimated over ``n`` training batches of the size it
+    trained with."""
+    d = data.load(data_dir, "train")
+    it = data.batches(d, jax.random.key(99), batch_size, disk_radius=radius)
+    stacked = jax.tree.map(lambda *x: np.stack(x), *[next(it) for _ in range(n)])
+    return train.recompute_stats(state, stacked, key)
+
+
+def run_checkpoint(path: str, sets: dict, extra: int, batch: int, key, recompute: int = 0,
+                   data_dir=None) -> dict:
+    state, meta = checkpoint.load_spec(path)
     cfg, radius = state.config, checkpoint.disk_radius(meta)
     s = cfg.size
     names = list(sets)
@@ -74,6 +84,12 @@ def run_checkpoint(path: str, sets: dict, extra: int, batch: int, key) -> dict:
         m = occ[sl, ..., None].astype(np.float32)
         h_tr.append(np.asarray(_train_mode(state, m, q, jax.random.fold_in(key, i)))[..., 0])
     h_tr = np.concatenate(h_tr, axis=1)
+    h_rc = None
+    if recompute and cfg.step_stats:
+        bs = meta.get("run", {}).get("batch_size", 8)
+        rc = _recomputed(state, data_dir, recompute, bs, radius, key)
+        h_rc = infer.predict(rc, occ, st, gl, key, disk_radius=radius, batch=batch,
+                             steps=cfg.T + extra)
     oracle = np.concatenate([sets[f].oracle for f in names])[perm]
     fams = {}
     for f in names:
@@ -81,6 +97,8 @@ def run_checkpoint(path: str, sets: dict, extra: int, batch: int, key) -> dict:
         args = (occ[i], st[i], gl[i], oracle[i])
         fams[f] = dict(problems=int(i.sum()), eval=_scores(h_ev[:, i], *args),
                        train=_scores(h_tr[:, i], *args))
+        if h_rc is not None:
+            fams[f]["recomputed"] = _scores(h_rc[:, i], *args)
         print(path, f, fams[f]["eval"]["iou"], fams[f]["train"]["iou"])
     return dict(checkpoint=str(path), step=meta["step"], T=cfg.T, step_stats=cfg.step_stats,
                 step_gru=cfg.step_gru, families=fams)
@@ -100,7 +118,7 @@ def markdown(summ: dict) -> str:
                + " | conn h_T | conn h_last |",
                "| --- | --- | --- | " + " | ".join("---" for _ in range(n)) + " | --- | --- |"]
         for fam, f in r["families"].items():
-            for mode in ("eval", "train"):
+            for mode in [m for m in ("eval", "recomputed", "train") if m in f]:
                 iou = f[mode]["iou"] + [None] * (n - len(f[mode]["iou"]))
                 c = f[mode]["connected"]
                 md.append(f"| {fam} | {f['problems']} | {mode} | " + " | ".join(
@@ -122,10 +140,14 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--out", default="experiments/results")
     ap.add_argument("--name", default="recurrence")
+    ap.add_argument("--recompute", type=int, default=0,
+                    help="also score eval mode with statistics recomputed over this many "
+                         "training batches (train.recompute_stats; per-step models)")
     a = ap.parse_args()
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split)
     key = jax.random.key(0)
-    runs = [run_checkpoint(c, sets, a.extra, a.batch, key) for c in a.checkpoint]
+    runs = [run_checkpoint(c, sets, a.extra, a.batch, key, a.recompute, a.data)
+            for c in a.checkpoint]
     summ = to_json(dict(data=str(a.data), split=a.split, per_family=a.per_family,
                         extra=a.extra, batch=a.batch, runs=runs, machine=machine.one_line()))
     out = Path(a.out)

@@ -189,17 +189,31 @@ def load(path: str | os.PathLike, step: int | None = None) -> tuple[TrainState, 
     raise FileNotFoundError(f"{path}: no orbax checkpoint steps here or under checkpoints/")
 
 
+def load_spec(spec: str) -> tuple[TrainState, dict]:
+    """``load`` from ``DIR`` (its latest step) or ``DIR@STEP`` (that step), as the experiment
+    scripts take their ``--checkpoint``."""
+    path, at, step = str(spec).rpartition("@") if "@" in str(spec) else (str(spec), "", "")
+    if at and not step.isdigit():
+        raise ValueError(f"{spec}: expected DIR or DIR@STEP with STEP an integer")
+    return load(path, int(step) if at else None)
+
+
 def export(run_dir: str | os.PathLike, dest: str | os.PathLike, step: int | None = None,
-           **extra) -> Path:
+           transform=None, **extra) -> Path:
     """Ship a run's model: its checkpoint at ``step`` (default: the latest) without the Adam
     states into ``dest/<step>/``, and the run's ``config.json`` and ``metrics.jsonl`` beside
-    it. ``dest`` must not exist yet (nothing is overwritten). Returns ``dest``."""
+    it. ``transform(state) -> (state, meta_extra)``, when given, changes the state on its way
+    (e.g. ``train_loop.recomputed_stats``) and says how in the meta. ``dest`` must not exist
+    yet (nothing is overwritten). Returns ``dest``."""
     import shutil
 
     run_dir, dest = Path(run_dir), Path(dest)
     if dest.exists():
         raise FileExistsError(f"{dest}: already exists; export into a new directory")
     state, meta = load(run_dir, step)
+    if transform is not None:
+        state, more = transform(state)
+        extra = {**extra, **more}
     tmp = dest.with_name(f".{dest.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     with Checkpoints(tmp) as ck:

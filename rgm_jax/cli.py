@@ -252,9 +252,10 @@ def _default_devices(batch_size: int) -> int:
 
 
 def cmd_export(a: argparse.Namespace) -> int:
-    from rgm_jax import checkpoint
+    from rgm_jax import checkpoint, train_loop
 
-    dest = checkpoint.export(a.run, a.out, a.step)
+    tf = train_loop.recomputed_stats(a.run, a.recompute_stats) if a.recompute_stats else None
+    dest = checkpoint.export(a.run, a.out, a.step, transform=tf)
     size = sum(p.stat().st_size for p in dest.rglob("*") if p.is_file())
     print(f"exported {a.run} (step {a.step or 'latest'}) without optimizer state to {dest} "
           f"({size / 2**20:.1f} MB)")
@@ -392,6 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--run", required=True)
     ex.add_argument("--out", required=True, help="a new directory")
     ex.add_argument("--step", type=int, help="default: the latest checkpoint")
+    ex.add_argument("--recompute-stats", type=int, default=0, metavar="N",
+                    help="recompute G's BatchNorm statistics at the exported params over N "
+                         "training batches (per-step models; 0: keep the running averages)")
     ex.set_defaults(fn=cmd_export)
 
     ev = sub.add_parser("eval", help="heuristic quality and HRRT* vs RRT* on test problems")

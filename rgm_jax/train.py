@@ -432,6 +432,31 @@ guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
 sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
 
 
+@jax.jit
+def recompute_stats(state: TrainState, batches: dict, key: jax.Array) -> TrainState:
+    """``state`` with G's BatchNorm running averages re-estimated at its current params: per
+    step, the mean over K batches (``batches``: the train step's dict with a leading [K] axis)
+    of that step's batch mean and variance. The running averages of training lag behind
+    params that move every step; these describe the params as they are. Needs per-step
+    statistics (``ModelConfig.step_stats``): shared ones would hold the last step's only."""
+    if not state.config.step_stats:
+        raise ValueError("recompute_stats: the model shares one set of BatchNorm statistics "
+                         "across steps (ModelConfig.step_stats=False); nothing per step to fill")
+    cfg = dataclasses.replace(state.config, bn_momentum=0.0)  # the update = the batch's stats
+    G = generator(cfg)
+    K = batches["map"].shape[0]
+
+    def one(args):
+        b, k = args
+        z = sample_noise(k, b["map"].shape[:3] + (1,), cfg.noise)
+        _, upd = G.apply({"params": state.g_params, "batch_stats": state.g_stats}, b["state"],
+                         b["map"], z, train=True, mutable=["batch_stats"])
+        return upd["batch_stats"]
+
+    stats = jax.lax.map(one, (batches, jax.random.split(key, K)))
+    return state.replace(g_stats=jax.tree.map(lambda x: x.mean(0), stats))
+
+
 @functools.partial(jax.jit, static_argnames="steps")
 def generate(state: TrainState, map_m, state_q, key, steps: int | None = None):
     """The generator's outputs ``h [steps, B, s, s, 1]`` for a batch (``steps`` None: the

@@ -294,3 +294,24 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
         ck.close()
     return dict(state=state, step=int(state.step), metrics=last, eval=last_eval,
                 samples_per_s=rate)
+
+
+def recomputed_stats(run_dir, batches: int):
+    """An ``export`` transform: G's BatchNorm statistics recomputed at the exported params
+    (``train.recompute_stats``) over ``batches`` training batches of the run's dataset, batch
+    size and disk radius (a fixed draw, key 0 of the run's data stream). The running averages
+    of training lag behind params that moved every step; eval mode with them lost IoU
+    against train mode (docs/model.md, "Per-step statistics")."""
+    cfg = json.loads((Path(run_dir) / "config.json").read_text())
+    run = cfg["run"]
+
+    def transform(state: TrainState):
+        d = data_lib.load(cfg["data"]["dir"], "train")
+        it = data_lib.batches(d, jax.random.key(0), run["batch_size"],
+                              disk_radius=run["disk_radius"])
+        stacked = jax.tree.map(lambda *x: np.stack(x), *[next(it) for _ in range(batches)])
+        state = train.recompute_stats(state, stacked, jax.random.key(1))
+        return state, dict(recomputed_stats=dict(batches=batches,
+                                                 batch_size=run["batch_size"]))
+
+    return transform

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rgm_jax import train
+from rgm_jax.models import sample_noise
 from rgm_jax.models.per_step import StepBatchNorm
 
 CFG = train.PRESETS["tiny"]
@@ -137,3 +138,24 @@ def test_configs_saved_before_per_step_statistics_load_as_shared():
     assert train.ModelConfig.from_json(old) == dataclasses.replace(CFG, step_stats=False)
     with pytest.raises(ValueError, match="T_infer"):
         dataclasses.replace(CFG, T_infer=CFG.T - 1)
+
+
+def test_recomputed_statistics_make_eval_mode_train_mode_on_their_batch():
+    """recompute_stats on one batch: eval mode then normalises every step exactly as train
+    mode does on that batch. Shared statistics are refused by name."""
+    st = train.init_state(jax.random.key(0), CFG)
+    m, q, _ = _problems(jax.random.key(1), 16)
+    b = dict(map=m, state=q, heuristic=jnp.zeros_like(m))
+    new = train.recompute_stats(st, jax.tree.map(lambda x: x[None], b), jax.random.key(2))
+    # the noise recompute_stats drew for its one batch
+    z = sample_noise(jax.random.split(jax.random.key(2), 1)[0], m.shape, CFG.noise)
+    G = train.generator(CFG)
+    v = {"params": new.g_params, "batch_stats": new.g_stats}
+    (h_tr, _), _ = G.apply(v, q, m, z, train=True, mutable=["batch_stats"])
+    h_ev, _ = G.apply(v, q, m, z, train=False)
+    assert float(jnp.abs(h_tr - h_ev).max()) < 1e-4
+    h_old, _ = G.apply({"params": st.g_params, "batch_stats": st.g_stats}, q, m, z, train=False)
+    assert float(jnp.abs(h_tr - h_old).max()) > 1e-2  # the initial statistics were not it
+    shared = train.init_state(jax.random.key(0), dataclasses.replace(CFG, step_stats=False))
+    with pytest.raises(ValueError, match="step_stats=False"):
+        train.recompute_stats(shared, jax.tree.map(lambda x: x[None], b), jax.random.key(2))

@@ -49,6 +49,14 @@ def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp
                if p.is_file())
     slim = sum(p.stat().st_size for p in (ship / "6").rglob("*") if p.is_file())
     assert slim < 0.6 * full
+    # recomputed statistics: the same params, new statistics, and the meta says how
+    tf = train_loop.recomputed_stats(full_run[0], 2)
+    rc, meta = checkpoint.load(checkpoint.export(full_run[0], tmp_path / "rc", transform=tf))
+    assert meta["recomputed_stats"] == {"batches": 2, "batch_size": 4}
+    for a, b in zip(jax.tree.leaves(rc.g_params), jax.tree.leaves(st.g_params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, b) for a, b in zip(
+        jax.tree.leaves(rc.g_stats), jax.tree.leaves(st.g_stats), strict=True))
 
 
 def test_resume_repeats_the_uninterrupted_run_bit_for_bit(dataset, full_run, tmp_path, run_files,
