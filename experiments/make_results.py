@@ -17,7 +17,8 @@ RES = HERE / "results"
 SECTIONS = [
     ("Does the learned heuristic make RRT* faster? Seen, unseen and MPD families",
      "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
-     "../shared/data/mpd --per-family 32 --seeds 3 --out experiments/results", "eval.md", [],
+     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.3 --out "
+     "experiments/results", "eval.md", [],
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
@@ -120,10 +121,12 @@ def main() -> None:
     ckpt = HERE.parent / "checkpoints" / "small" / "config.json"
     if ckpt.exists():
         cfg = json.loads(ckpt.read_text())
+        step = max(int(p.name) for p in ckpt.parent.iterdir() if p.name.isdigit())
         lines += ["## The checkpoint these used", "",
-                  f"`checkpoints/small/`: model `{cfg['model']['name']}`, trained "
-                  f"{cfg['run']['steps']} steps at batch {cfg['run']['batch_size']} "
-                  "(`checkpoints/small/README.md` has the command).", ""]
+                  f"`checkpoints/small/`: model `{cfg['model']['name']}`, step {step} at batch "
+                  f"{cfg['run']['batch_size']} (`checkpoints/small/README.md` has the command "
+                  "and the choices). Sections that name `small_v1` used the previous model, "
+                  "`checkpoints/small_v1/`.", ""]
     (HERE / "RESULTS.md").write_text("\n".join(lines).rstrip() + "\n")
     if (RES / "eval.json").exists():
         write_readme_table(json.loads((RES / "eval.json").read_text()))

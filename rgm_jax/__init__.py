@@ -36,6 +36,7 @@ _EXPORTS = {
     "init_sweep": ("rgm_jax.train", "init_sweep"),
     "train_step": ("rgm_jax.train", "train_step_jit"),  # the pure one: rgm_jax.train.train_step
     "generate": ("rgm_jax.train", "generate"),
+    "recompute_stats": ("rgm_jax.train", "recompute_stats"),
     "sweep_step": ("rgm_jax.train", "sweep_step"),
     "RunConfig": ("rgm_jax.train_loop", "RunConfig"),
     "RUN_PRESETS": ("rgm_jax.train_loop", "RUN_PRESETS"),

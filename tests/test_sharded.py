@@ -51,6 +51,7 @@ def test_sharded_planning_matches_one_device():
 # "Equivalence tests run in float64").
 TRAIN_SCRIPT = textwrap.dedent("""
     import numpy as np, jax
+    import jax.numpy as jnp
     jax.config.update("jax_enable_x64", True)
     import flax.linen as nn
     from rgm_jax import distributed, train
@@ -102,33 +103,42 @@ TRAIN_SCRIPT = textwrap.dedent("""
 
     # The check tells a real difference from summation order: BatchNorm statistics left per
     # device, computed here on one device (each quarter of the batch normalised by its own
-    # statistics: what such a data-parallel step computes).
-    class BatchNorm(nn.Module):  # flax's BatchNorm's names, statistics per quarter of the batch
-        use_running_average: bool
-        momentum: float
+    # statistics: what such a data-parallel step computes). The generator's per-step
+    # BatchNorm (models/per_step.py) is swapped for this variant while the step is traced.
+    from rgm_jax.models import generator as gen_mod
+
+    class QuarterBatchNorm(nn.Module):  # StepBatchNorm's fields and names, per-quarter stats
+        stat_steps: int = 0
+        affine_steps: int = 0
+        momentum: float = 0.9
+        epsilon: float = 1e-5
         @nn.compact
-        def __call__(self, x):
-            C = x.shape[-1]
-            mean_v = self.variable("batch_stats", "mean", lambda: np.zeros(C, np.float32))
-            var_v = self.variable("batch_stats", "var", lambda: np.ones(C, np.float32))
-            scale = self.param("scale", nn.initializers.ones, (C,))
-            bias = self.param("bias", nn.initializers.zeros, (C,))
-            if self.use_running_average:
-                return (x - mean_v.value) * jax.lax.rsqrt(var_v.value + 1e-5) * scale + bias
+        def __call__(self, x, t, train):
+            C, ns, na = x.shape[-1], self.stat_steps, self.affine_steps
+            row = lambda v, n: v[jnp.minimum(t, n - 1)] if n else v  # noqa: E731
+            mean_v = self.variable("batch_stats", "mean", jnp.zeros, (ns, C) if ns else (C,))
+            var_v = self.variable("batch_stats", "var", jnp.ones, (ns, C) if ns else (C,))
+            scale = row(self.param("scale", nn.initializers.ones, (na, C) if na else (C,)), na)
+            bias = row(self.param("bias", nn.initializers.zeros, (na, C) if na else (C,)), na)
+            if not train:
+                y = (x - row(mean_v.value, ns)) * jax.lax.rsqrt(row(var_v.value, ns) + 1e-5)
+                return y * scale + bias
             xg = x.reshape((4, -1) + x.shape[1:])
             mean = xg.mean(axis=(1, 2, 3), keepdims=True)
             var = ((xg - mean) ** 2).mean(axis=(1, 2, 3), keepdims=True)
             if not self.is_initializing():
-                m = self.momentum
-                mean_v.value = m * mean_v.value + (1 - m) * mean.mean((0, 1, 2, 3))
-                var_v.value = m * var_v.value + (1 - m) * var.mean((0, 1, 2, 3))
+                m, i = self.momentum, jnp.minimum(t, max(ns, 1) - 1)
+                def move(v, new):
+                    return v.at[i].set(m * v[i] + (1 - m) * new) if ns else m * v + (1 - m) * new
+                mean_v.value = move(mean_v.value, mean.mean((0, 1, 2, 3)))
+                var_v.value = move(var_v.value, var.mean((0, 1, 2, 3)))
             y = (xg - mean) * jax.lax.rsqrt(var + 1e-5)
             return y.reshape(x.shape) * scale + bias
 
-    flax_bn, nn.BatchNorm = nn.BatchNorm, BatchNorm  # the generator's CBR looks it up when traced
+    step_bn, gen_mod.StepBatchNorm = gen_mod.StepBatchNorm, QuarterBatchNorm
     per_device = jax.jit(lambda s, b: train.guarded_train_step(s, b))  # a fresh trace
     must_differ(one, run(per_device, f64(fresh()), f64(batch)), "per-device BatchNorm statistics")
-    nn.BatchNorm = flax_bn
+    gen_mod.StepBatchNorm = step_bn
 
     # float32, as users train: the sharded program's first losses (forward passes, well
     # conditioned, unlike the gradients) against the float64 ones

@@ -7,6 +7,7 @@ hyperparameter settings directly.
 
 from rgm_jax.models.discriminator import CBLR, Discriminator, GroupBatchNorm, SelfAttention
 from rgm_jax.models.generator import CBR, ConvGRU, Generator, HorizontalStep, sample_noise
+from rgm_jax.models.per_step import StepBatchNorm, StepConv
 
 __all__ = [
     "CBLR",
@@ -17,5 +18,7 @@ __all__ = [
     "GroupBatchNorm",
     "HorizontalStep",
     "SelfAttention",
+    "StepBatchNorm",
+    "StepConv",
     "sample_noise",
 ]
