@@ -2,24 +2,197 @@
 
     python experiments/bench_planner.py            # full run: experiments/results/bench.{json,md}
     python experiments/bench_planner.py --quick --out /tmp/bench_quick
+    rgm-jax bench planner [--quick] --out DIR      # the same, from a checkout
+
+One run, the same maps (the fixed family of ``rgm_jax.maps``), start/goal pairs and iteration
+budget for every peer:
+
+* the jnp planner (``plan_batch``, algorithm ``rrt_star``) at B = 1, 64, 512 problems at once,
+  and HRRT* with the near-optimal corridor as its heuristic at B = 64;
+* OMPL's RRTstar (``planner.ompl_peer``), single-threaded, on a sample of the problems;
+* the plain NumPy RRT* (``planner.reference``) on fewer;
+* at 201 x 201, 20 000 iterations: the jnp planner and OMPL on one problem per fixed map;
+* microseconds per iteration against tree size (1 k to 32 k nodes), jnp and OMPL.
+
+Reported: iterations per second per problem and in aggregate (and per CPU core used), time to
+the first solution, cost at equal iterations, cost against the exact optimum
+(``geometry.optimal_cost``), peak memory, and ``speedup_vs_ompl[B]`` =
+``(jnp aggregate it/s / cores used) / OMPL it/s``. Writes ``bench.json`` and ``bench.md``.
+The parts live in ``experiments/planner_bench/``.
 
 Needs the [bench] extra for OMPL (``pip install -e '.[bench]'``); without it the OMPL rows are
-skipped. Runs unchanged on a GPU (the planner uses ``jax.devices()``).
+skipped and say so. Only ``jax.devices()`` decides where the planner runs, so the script runs
+unchanged on a GPU.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import sys
+import time
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # planner_bench/, also under runpy
+
+from rgm_jax.distributed import split_cpu_into_devices  # noqa: E402
 
 split_cpu_into_devices()  # before jax loads: one XLA CPU device per core, problems sharded
 
-from rgm_jax.bench import run_planner_bench  # noqa: E402
+from planner_bench import peers, report, scaling  # noqa: E402
+from planner_bench.problems import MIN_START_GOAL_FRACTION, bench_problems  # noqa: E402
+from planner_bench.stats import checkpoints, cores_used, maxrss_mb  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from rgm_jax import machine  # noqa: E402
+from rgm_jax.io_utils import to_json  # noqa: E402
+from rgm_jax.planner import PlannerConfig  # noqa: E402
+
+MAP_SIZE = 64
+COST_TOLERANCE = 0.01  # "equal cost": median jnp / OMPL final cost within 1 %
+
+GPU_NOTE = (
+    "What a GPU would change: every planner iteration is a handful of whole-buffer passes over "
+    "the tree (nearest node, near set, best goal node, and the pointer-doubling cost "
+    "recomputation after a rewire) plus small fixed-size collision windows, so its cost is "
+    "memory-bound and proportional to B x max_nodes. On this CPU a vmapped batch turns each "
+    "pass into one [B, max_nodes] pass run by one XLA thread, and one problem's [max_nodes] "
+    "passes already keep that thread busy, so the aggregate rate stays flat in B and the "
+    "per-problem rate falls as 1/B. On a GPU the B problems are parallel lanes: an iteration "
+    "costs a few kernel launches and reductions whatever B is, so B = 1 is slow "
+    "(launch-latency bound, likely below the CPU's rate) while B = 512..4096 should take about "
+    "the same time per iteration as B = 1 and the aggregate rate grows nearly linearly with B "
+    "until memory bandwidth saturates. OMPL has no such mode: one problem per core. The script "
+    "runs unchanged on a GPU: the planner runs wherever `jax.devices()` points "
+    "(`JAX_PLATFORMS=cpu` forces the CPU); there `speedup_vs_ompl` is per accelerator instead "
+    "of per CPU core, and every B gets 3 timed runs because they are short."
+)
 
 
-def main(argv=None) -> None:
+def settings(quick: bool) -> dict:
+    if quick:
+        return dict(
+            batch_sizes=(1, 16), iterations=500, max_nodes=512, record_every=100, n_ompl=2,
+            n_numpy=2, numpy_iterations=500, hrrt_B=16,
+            map_201=dict(problems=2, iterations=1000, record_every=250, n_ompl=2, reps=1),
+            tree_sizes=dict(sizes=(256, 1024), map="open", reps=3),
+        )  # fmt: skip
+    return dict(
+        batch_sizes=(1, 64, 512), iterations=2000, max_nodes=2048, record_every=100, n_ompl=8,
+        n_numpy=2, numpy_iterations=2000, hrrt_B=64,
+        map_201=dict(problems=8, iterations=20000, record_every=500, n_ompl=8, reps=1),
+        tree_sizes=dict(sizes=(1024, 4096, 16384, 32768), map="open", reps=3),
+    )  # fmt: skip
+
+
+def _goal_check(speedup: dict, cost_vs_ompl: dict) -> dict | None:
+    if "64" not in speedup:
+        return None
+    return dict(
+        B=64,
+        target_speedup=5.0,
+        speedup=speedup["64"],
+        speedup_met=speedup["64"] >= 5.0,
+        median_cost_ratio_vs_ompl=cost_vs_ompl["64"]["median_cost_ratio"],
+        cost_tolerance=COST_TOLERANCE,
+        cost_met=cost_vs_ompl["64"]["median_cost_ratio"] <= 1.0 + COST_TOLERANCE,
+    )
+
+
+def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
+    """Run the benchmark; write ``out_dir/bench.json`` and ``out_dir/bench.md``; return the dict.
+
+    ``quick``: small budgets and few problems (a smoke test of every part). The full run takes
+    several minutes on a 2-core CPU.
+    """
+    t_all = time.perf_counter()
+    load_at_start = list(os.getloadavg())
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    st = settings(quick)
+    cfg = PlannerConfig(algorithm="rrt_star", iterations=st["iterations"],
+                        max_nodes=st["max_nodes"], record_every=st["record_every"])
+    its_cmp = checkpoints(cfg.iterations, cfg.record_every)
+    n_prob = max(st["batch_sizes"])
+    n_ompl, n_numpy = min(st["n_ompl"], n_prob), min(st["n_numpy"], n_prob)
+    m201, curve = st["map_201"], st["tree_sizes"]
+    n_steps = (1 + (n_ompl + 1) + n_numpy + 3 * len(st["batch_sizes"]) + 4
+               + 1 + min(m201["n_ompl"], m201["problems"]) + 1 + 3 + 4 * len(curve["sizes"]))
+    bar = tqdm(total=n_steps, file=sys.stderr, dynamic_ncols=True)
+
+    bar.set_description("problems and exact optima")
+    t = time.perf_counter()
+    names, occ, start, goal, opt = bench_problems(n_prob, seed)
+    problems_s = time.perf_counter() - t
+    bar.update(1)
+    rss_start = maxrss_mb()
+
+    # Light peers first, so the process's peak RSS after each phase means something.
+    ompl = peers.try_ompl(n_ompl, bar, names, occ, start, goal, opt, cfg, seed, its_cmp)
+    ref = peers.bench_numpy(range(n_numpy), names, occ, start, goal, opt, cfg,
+                            st["numpy_iterations"], seed, bar)
+
+    div, div_note = cores_used()
+    jnp_res, speedup, cost_vs_ompl = {}, {}, {}
+    for B in st["batch_sizes"]:
+        r, res = peers.bench_jnp(B, occ, start, goal, opt, cfg, seed, its_cmp, bar)
+        cv = peers.compare_with_ompl(r, res, ompl, opt, cfg, its_cmp)
+        if cv:
+            speedup[str(B)], cost_vs_ompl[str(B)] = r["speedup_vs_ompl"], cv
+        jnp_res[str(B)] = r
+        del res
+
+    hrrt_B = min(st["hrrt_B"], n_prob)
+    hrrt = scaling.hrrt_beside_rrt(hrrt_B, occ, start, goal, opt, cfg, seed, its_cmp, bar,
+                                   jnp_res[str(hrrt_B)])
+    p201, problems_201_s = scaling.problems_201(seed, bar)
+    row_201 = scaling.map_201(p201, m201, cfg, seed, bar)
+    tree_sizes = scaling.tree_size_curve(p201, curve, cfg, seed, bar)
+
+    bar.set_description("done")
+    bar.close()
+    out = dict(
+        machine=machine.describe(),
+        quick=quick,
+        seed=seed,
+        settings=dict(
+            st,
+            batch_sizes=list(st["batch_sizes"]),
+            cost_checkpoints=its_cmp,
+            map_size=MAP_SIZE,
+            min_start_goal_dist=MIN_START_GOAL_FRACTION * MAP_SIZE,
+        ),
+        planner_config={k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
+        speedup_divisor=div,
+        speedup_divisor_note=div_note,
+        speedup_vs_ompl=speedup,
+        cost_vs_ompl=cost_vs_ompl,
+        goal_check=_goal_check(speedup, cost_vs_ompl),
+        jnp=jnp_res,
+        ompl=ompl,
+        numpy_reference=ref,
+        hrrt_star=hrrt,
+        map_201=row_201,
+        us_per_iteration_vs_tree_size=tree_sizes,
+        problems=[
+            dict(problem=b, map=names[b], start=start[b], goal=goal[b], opt=opt[b])
+            for b in range(n_prob)
+        ],
+        problems_s=problems_s,
+        problems_201_s=problems_201_s,
+        load_avg_at_start=load_at_start,
+        maxrss_mb_after_problems=rss_start,
+        gpu_note=GPU_NOTE,
+        total_wall_s=time.perf_counter() - t_all,
+    )
+    out = to_json(out)
+    (out_dir / "bench.json").write_text(json.dumps(out, indent=1) + "\n")
+    (out_dir / "bench.md").write_text(report.render_markdown(out))
+    return out
+
+
+def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--out",
@@ -33,18 +206,17 @@ def main(argv=None) -> None:
     d = run_planner_bench(a.out, quick=a.quick, seed=a.seed)
     sp = ", ".join(f"B={b}: {v:.3f}x" for b, v in d["speedup_vs_ompl"].items())
     ompl = d["ompl"].get("it_s")
+    s201 = d["map_201"]["speedup_vs_ompl"]
     print(
-        f"[{d['machine']['backend']}/{d['machine']['cpu_affinity']} cores] OMPL {ompl:.0f} it/s; "
-        if ompl
-        else "[no OMPL] ",
-        end="",
-    )
-    print(
-        "jnp aggregate it/s: "
+        (f"[{d['machine']['backend']}/{d['machine']['cpu_affinity']} cores] OMPL {ompl:.0f} "
+         "it/s; " if ompl else "[no OMPL] ")
+        + "jnp aggregate it/s: "
         + ", ".join(f"B={b}: {r['it_s_aggregate']:.0f}" for b, r in d["jnp"].items())
-        + f"; speedup_vs_ompl (per core): {sp or 'n/a'}; wrote {a.out}/bench.json, bench.md "
-        f"in {d['total_wall_s']:.0f} s"
+        + f"; speedup_vs_ompl (per core): {sp or 'n/a'}"
+        + (f", 201 x 201: {s201:.3f}x" if s201 is not None else "")
+        + f"; wrote {a.out}/bench.json, bench.md in {d['total_wall_s']:.0f} s"
     )
+    return d
 
 
 if __name__ == "__main__":

@@ -144,12 +144,21 @@ def cmd_demo(a: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_bench_planner(a: argparse.Namespace) -> int:
-    from rgm_jax.bench import run_planner_bench
+# The benchmark is an experiment, not part of the installed package: it runs from a checkout.
+CHECKOUT = Path(__file__).resolve().parents[1]
 
-    res = run_planner_bench(a.out, quick=a.quick, seed=a.seed)
-    sp = res.get("speedup_vs_ompl", {})
-    print(f"planner benchmark written to {a.out}/bench.json; speedup_vs_ompl: {sp}")
+
+def cmd_bench_planner(a: argparse.Namespace) -> int:
+    import runpy
+
+    script = CHECKOUT / "experiments" / "bench_planner.py"
+    if not script.is_file():
+        raise FileNotFoundError(
+            f"{script}: no such file; `rgm-jax bench planner` runs the benchmark script of a "
+            "repository checkout (an installed package has none): install rgm-jax from a "
+            "clone with `pip install -e .`, or run `python experiments/bench_planner.py` there")
+    bench = runpy.run_path(str(script), run_name="rgm_jax_bench_planner")
+    bench["main"](["--out", str(a.out), "--seed", str(a.seed), *(["--quick"] if a.quick else [])])
     return 0
 
 

@@ -1,4 +1,4 @@
-"""The five procedural map families: pure functions of a PRNG key and a size.
+"""The map families: five procedural ones and a hand-made one, pure functions of a key and a size.
 
 Every family first draws a *layout*, a set of axis-aligned obstacle rectangles in the unit
 square (x along columns, y along rows, both as fractions of the map's width and height), and
@@ -32,18 +32,35 @@ pocket, and the largest component held >= 82 % of all cells over those keys.
 
 Narrowest passage by construction: 6 % of the side (gaps, doors, corridors between a trap and
 the border or another trap), i.e. >= 3 free cells at 64 x 64 and >= 1 at 32 x 32.
+
+Beside them, the ``fixed`` family: eight hand-made maps (``FIXED_MAPS``, the planner
+benchmark's), drawn on a 64 x 64 design grid and rasterised like any layout, so they are exact
+at 64 x 64 and scaled at other sizes (a 2-cell passage at 64 is 6-7 cells at 201 and 1 at 32;
+below 32 it may close). The key only picks which of the eight a draw returns; ``fixed_maps``
+gives all of them by name. Sizes in design cells:
+
+* ``wall_gap``        a 4-cell vertical wall down the middle, one 6-cell gap near the top.
+* ``bug_trap``        a cup (2-cell walls, 24 x 32 cells) open to the left through a 16-cell mouth;
+  its problems start inside the cup and end in the right eighth of the map (``fixed_regions``).
+* ``narrow_passage``  a 6-cell vertical wall with one 2-cell passage below the middle.
+* ``two_walls``       two 3-cell walls, from the top and from the bottom, each 3/4 of the height:
+  an S-shaped route.
+* ``forest_10/20/30`` blocks of 2..8 cells at fixed seeds until 10/20/30 % of the grid is blocked.
+* ``open``            no obstacles.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-FAMILIES = ("forest", "bugtrap", "maze", "gaps", "rooms")
+FAMILIES = ("forest", "bugtrap", "maze", "gaps", "rooms")  # the random ones, the paper's
+ALL_FAMILIES = (*FAMILIES, "fixed")  # every family ``generate`` knows
 
 MIN_PASSAGE = 0.06  # narrowest gap, door or corridor, as a fraction of the side
 
@@ -93,7 +110,7 @@ def _rng(key: jax.Array, family: str) -> np.random.Generator:
         raise ValueError("key must be one typed PRNG key from jax.random.key / jax.random.split, "
                          f"got dtype {key.dtype}, shape {key.shape}")
     words = np.asarray(jax.random.key_data(key), dtype=np.uint32).ravel().tolist()
-    return np.random.default_rng([*words, FAMILIES.index(family)])
+    return np.random.default_rng([*words, ALL_FAMILIES.index(family)])
 
 
 def _span(lo: np.ndarray, hi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -341,12 +358,91 @@ def rooms_layout(rng: np.random.Generator) -> Layout:
     return Layout(np.array(rects, np.float64).reshape(-1, 4), _no_traps())
 
 
+# ---------------------------------------------------------------------------------------------
+# the fixed family: hand-made maps on a design grid
+# ---------------------------------------------------------------------------------------------
+
+FIXED_MAPS = ("wall_gap", "bug_trap", "narrow_passage", "forest_20", "two_walls", "forest_30",
+              "open", "forest_10")  # the benchmark's order: its problem b uses map b % 8
+FIXED_DESIGN_SIZE = 64
+
+# obstacle rectangles (c0, r0, c1, r1) in design cells, half-open
+_FIXED_CELLS = {
+    "wall_gap": [(30, 0, 34, 8), (30, 14, 34, 64)],
+    "bug_trap": [(16, 16, 40, 18), (16, 46, 40, 48), (38, 16, 40, 48),  # top, bottom, back
+                 (16, 16, 18, 24), (16, 40, 18, 48)],  # the lips either side of the mouth
+    "narrow_passage": [(29, 0, 35, 38), (29, 40, 35, 64)],
+    "two_walls": [(21, 0, 24, 48), (42, 16, 45, 64)],
+    "open": [],
+}
+_FIXED_FORESTS = {"forest_20": (0.20, 1), "forest_30": (0.30, 2), "forest_10": (0.10, 3)}
+_FIXED_TRAPS = {"bug_trap": [(16, 16, 40, 48, 0)]}  # bounding box, open side 0 = left
+_FIXED_REGIONS = {"bug_trap": ((20, 20, 36, 44), (56, 0, 64, 64))}  # start, goal
+
+
+def _design(cells) -> np.ndarray:
+    """Rectangles in design cells as fractions of the side: float64 ``[K, 4]``."""
+    return np.array(cells, np.float64).reshape(-1, 4) / FIXED_DESIGN_SIZE
+
+
+def _forest_cells(density: float, seed: int) -> list[tuple[int, int, int, int]]:
+    """Blocks of 2..8 design cells a side, placed by ``seed``, until ``density`` of the design
+    grid is blocked (the draws are the benchmark's old generator's, so its maps keep their
+    bytes)."""
+    n = FIXED_DESIGN_SIZE
+    rng = np.random.default_rng(seed)
+    occ = np.zeros((n, n), bool)
+    out = []
+    while occ.mean() < density:
+        h, w = rng.integers(2, 9, size=2)
+        r, c = rng.integers(0, n - h + 1), rng.integers(0, n - w + 1)
+        occ[r : r + h, c : c + w] = True
+        out.append((int(c), int(r), int(c + w), int(r + h)))
+    return out
+
+
+@functools.cache
+def fixed_layout(name: str) -> Layout:
+    """The layout of the fixed map ``name`` (one of ``FIXED_MAPS``)."""
+    if name not in FIXED_MAPS:
+        raise ValueError(f"unknown fixed map {name!r}; the fixed maps are {FIXED_MAPS}")
+    cells = _FIXED_CELLS[name] if name in _FIXED_CELLS else _forest_cells(*_FIXED_FORESTS[name])
+    traps = np.array(_FIXED_TRAPS.get(name, []), np.float64).reshape(-1, 5)
+    traps[:, :4] /= FIXED_DESIGN_SIZE
+    lay = Layout(_design(cells), traps)
+    lay.rects_Kx4.flags.writeable = lay.traps_Tx5.flags.writeable = False  # shared by the cache
+    return lay
+
+
+def fixed_family_layout(rng: np.random.Generator) -> Layout:
+    """One of the fixed maps, picked by ``rng``: the family as a distribution, for code that
+    draws maps by key."""
+    return fixed_layout(FIXED_MAPS[int(rng.integers(len(FIXED_MAPS)))])
+
+
+def fixed_maps(H: int = FIXED_DESIGN_SIZE, W: int | None = None) -> list[tuple[str, np.ndarray]]:
+    """Every fixed map as ``(name, occ bool [H, W])``, in ``FIXED_MAPS`` order."""
+    return [(name, rasterise(fixed_layout(name), H, W)) for name in FIXED_MAPS]
+
+
+def fixed_regions(name: str, H: int, W: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where problems on the fixed map ``name`` start and end: free cells, bool ``[H, W]`` each.
+    Every free cell, except on the bug trap: inside its cup, and the right eighth of the map."""
+    free = ~rasterise(fixed_layout(name), H, W)
+    if name not in _FIXED_REGIONS:
+        return free, free.copy()
+    start, goal = (rasterise(Layout(_design(r), _no_traps()), H, W) & free
+                   for r in _FIXED_REGIONS[name])
+    return start, goal
+
+
 _LAYOUTS = {
     "forest": forest_layout,
     "bugtrap": bugtrap_layout,
     "maze": maze_layout,
     "gaps": gaps_layout,
     "rooms": rooms_layout,
+    "fixed": fixed_family_layout,
 }
 
 
@@ -357,7 +453,7 @@ _LAYOUTS = {
 
 def _family(family: str) -> str:
     if family not in _LAYOUTS:
-        raise ValueError(f"unknown map family {family!r}; the families are {FAMILIES}")
+        raise ValueError(f"unknown map family {family!r}; the families are {ALL_FAMILIES}")
     return family
 
 
@@ -407,3 +503,8 @@ def gaps(key: jax.Array, H: int, W: int | None = None) -> np.ndarray:
 def rooms(key: jax.Array, H: int, W: int | None = None) -> np.ndarray:
     """Rooms joined by doors: bool ``[H, W]``."""
     return generate("rooms", key, H, W)
+
+
+def fixed(key: jax.Array, H: int, W: int | None = None) -> np.ndarray:
+    """One of the hand-made fixed maps, picked by ``key``: bool ``[H, W]``."""
+    return generate("fixed", key, H, W)

@@ -135,3 +135,25 @@ def test_bad_input_answers_in_one_line(tmp_path, occ, capsys, what, args, answer
     assert answer in err and err.count("\n") == 1, err  # one line, no traceback
     assert not (tmp_path / "o" / "result.json").exists()
 
+
+
+def test_bench_planner_runs_the_checkout_script(tmp_path, monkeypatch, capsys):
+    """``rgm-jax bench planner`` is a thin door to experiments/bench_planner.py of a checkout:
+    it hands its arguments on, and without a checkout says which file is missing."""
+    from rgm_jax import cli
+
+    assert (cli.CHECKOUT / "experiments" / "bench_planner.py").is_file()  # this checkout's
+    monkeypatch.setattr(cli, "CHECKOUT", tmp_path)
+    rc = main(["bench", "planner", "--quick", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1, err
+    assert str(tmp_path / "experiments" / "bench_planner.py") in err and "checkout" in err
+    (tmp_path / "experiments").mkdir()
+    (tmp_path / "experiments" / "bench_planner.py").write_text(
+        "import json, sys\n"
+        "def main(argv):\n"
+        f"    open({str(tmp_path / 'argv.json')!r}, 'w').write(json.dumps(argv))\n"
+    )
+    assert main(["bench", "planner", "--quick", "--seed", "3", "--out", "d"]) == 0
+    assert json.loads((tmp_path / "argv.json").read_text()) == [
+        "--out", "d", "--seed", "3", "--quick"]

@@ -301,13 +301,31 @@ def test_jnp_rejects_segments_longer_than_max_len():
     rng = np.random.default_rng(4)
     p0 = rng.uniform(12, 20, (300, 2))
     ang = rng.uniform(0, 2 * np.pi, 300)
-    ln = rng.uniform(MAX_LEN + 1e-4, 2 * MAX_LEN, 300)
+    ln = rng.uniform(MAX_LEN + 2e-3, 2 * MAX_LEN, 300)
     p1 = p0 + ln[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
     p0, p1 = p0.astype(np.float32), p1.astype(np.float32)
     assert geo.segments_free_np(occ, p0, p1).all()  # free in exact terms ...
     assert not _jnp_free(occ, p0, p1).any()  # ... but beyond what the window can check
     short = p0 + 0.999 * MAX_LEN * np.stack([np.cos(ang), np.sin(ang)], 1).astype(np.float32)
     assert _jnp_free(occ, p0, short).all()
+
+
+def test_full_length_segments_far_from_the_origin_are_checked():
+    """A step of exactly max_len far from the origin rounds to a float32 length a little over
+    it; the checker must still check it (it once rejected up to 40 % of them on a 201 map)."""
+    occ = np.zeros((256, 256), bool)
+    rng = np.random.default_rng(5)
+    p0 = rng.uniform(100, 250, (300, 2))
+    ang = rng.uniform(0, 2 * np.pi, 300)
+    p1 = p0 + MAX_LEN * np.stack([np.cos(ang), np.sin(ang)], 1)
+    p0, p1 = p0.astype(np.float32), p1.astype(np.float32)
+    assert np.abs(np.linalg.norm(p1 - p0, axis=1) - MAX_LEN).max() > 1e-6  # rounding is there
+    assert _jnp_free(occ, p0, p1).mean() > 0.99  # only window-boundary cases may be refused
+    occ[:, 160:162] = True  # and a wall across such steps is still seen
+    th = rng.uniform(-0.3, 0.3, 50)
+    a = np.stack([np.full(50, 158.5), rng.uniform(100, 250, 50)], 1)
+    b = a + MAX_LEN * np.stack([np.cos(th), np.sin(th)], 1)
+    assert not _jnp_free(occ, a.astype(np.float32), b.astype(np.float32)).any()
 
 
 def test_jnp_float64_inputs_rounding_onto_grid_line():

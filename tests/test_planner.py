@@ -14,7 +14,6 @@ import pytest
 
 from rgm_jax import geometry
 from rgm_jax.planner import PlannerConfig, plan, plan_batch, rrt
-from rgm_jax.planner.tree import empty_tree
 
 S = 32  # seeds per map for the statistical tests
 H = W = 32
@@ -140,6 +139,41 @@ def test_chunking_does_not_change_results():
     np.testing.assert_array_equal(a.nodes, b.nodes)
 
 
+@pytest.mark.parametrize("alg,extra", [
+    ("rrt_star", {}),
+    # A heuristic crowds nodes into few buckets; small buckets overflow; k-nearest sets.
+    ("hrrt_star_informed", {"neighbors": "knn", "bucket_cap": 4}),
+])
+def test_grid_index_gives_the_scans_results_bit_for_bit(alg, extra):
+    """The bucket grid changes where queries look, not what they find: the same trees, paths
+    and counts as the whole-buffer scan, and the grid's fallbacks ran. Floats may differ in
+    the last bit: XLA contracts multiply-adds per program, differently in the two."""
+    cfg = PlannerConfig(algorithm=alg, iterations=500, max_nodes=512, step=3.0, chunk=4,
+                        index="grid", **extra)
+    heur = None
+    if cfg.uses_heuristic:
+        heur = np.stack([geometry.corridor(o, s, g, 0.1) for o, s, g in zip(OCC, START, GOAL,
+                                                                         strict=True)])
+    keys = jax.random.split(jax.random.key(7), (2, len(OCC)))
+    grid = jax.device_get(plan_batch(OCC, START, GOAL, heur, keys, cfg, opt_cost_B=OPT))
+    scan = jax.device_get(plan_batch(OCC, START, GOAL, heur, keys, cfg.replace(index="scan"),
+                                     opt_cost_B=OPT))
+    def same(a, b):
+        if np.issubdtype(np.asarray(a).dtype, np.floating):
+            return np.allclose(a, b, rtol=1e-6, atol=0, equal_nan=True)
+        return np.array_equal(a, b)
+
+    agree = jax.tree.map(same, grid.replace(n_scans=0), scan.replace(n_scans=0))
+    assert all(jax.tree.leaves(agree)), agree
+    assert (scan.n_scans == 0).all()
+    fell_back = grid.n_scans.sum(axis=(0, 1))
+    assert fell_back[0] > 0  # nearest nodes outside the block (early trees)
+    if "bucket_cap" in extra:
+        assert fell_back[1] > 0  # near sets in overflowing buckets
+    else:
+        assert fell_back[0] < 0.4 * keys.size * cfg.iterations  # most the grid answered
+
+
 def test_relaxation_and_doubling_agree():
     """Two exact subtree updates, written differently, give the same trees."""
     keys = jax.random.split(jax.random.key(6), len(OCC))
@@ -170,17 +204,14 @@ def test_compiles_once_for_new_problems():
 
 
 def test_every_iteration_keeps_the_tree_exact():
-    """Step the loop body by hand: after every iteration every cost equals its path sum."""
-    cfg = PlannerConfig(algorithm="rrt_star", iterations=100, max_nodes=256, step=4.0)
+    """Step the loop body by hand: after every iteration every cost equals its path sum.
+    Unbatched, with the grid index: its fallbacks take their ``lax.cond`` paths here."""
+    cfg = PlannerConfig(algorithm="rrt_star", iterations=100, max_nodes=256, step=4.0,
+                        index="grid", bucket_cap=8)
     b = 2  # the bug trap rewires a lot
     occ, start, goal = jnp.asarray(OCC[b]), jnp.asarray(START[b], jnp.float32), jnp.asarray(
         GOAL[b], jnp.float32)
-    state = rrt._State(
-        tree=empty_tree(start, cfg.max_nodes), best_cost=rrt.INF,
-        best_node=jnp.array(0), first_iter=jnp.array(-1), first_cost=rrt.INF,
-        hit_iter=jnp.full((3,), -1), done_iter=jnp.array(-1), n_checks=jnp.array(0),
-        n_truncated=jnp.array(0),
-    )
+    state = rrt.init_state(start, H, W, cfg)
     n_u = rrt.n_uniforms(cfg)
     step = jax.jit(lambda s, t: rrt._iteration(
         s, t, occ, start, goal, jnp.zeros(1), jnp.inf,

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 SEGMENT_TOL = 1e-5  # cells; float32 rounding on coordinates < 4096 stays well below this
+LENGTH_SLACK = 1e-3  # cells a segment may exceed max_len by (rounding), if the window holds it
 
 
 def window_size(max_len: float) -> int:
@@ -29,8 +30,9 @@ def segment_free(occ_HxW: jax.Array, p0_2: jax.Array, p1_2: jax.Array, max_len: 
     """True when the segment p0-p1 misses the interior of every obstacle cell.
 
     Exact separating-axis test against every cell of the segment's bounding window (a static
-    ``w x w`` window, ``w = window_size(max_len)``). Segments longer than ``max_len`` cannot be
-    checked in that window and are reported as colliding (conservative).
+    ``w x w`` window, ``w = window_size(max_len)``). Segments longer than ``max_len`` (beyond
+    float32 rounding) or touching more cells than the window holds are reported as colliding
+    (conservative).
     """
     H, W = occ_HxW.shape
     w = window_size(max_len)
@@ -68,7 +70,12 @@ def segment_free(occ_HxW: jax.Array, p0_2: jax.Array, p1_2: jax.Array, max_len: 
     line_hits = (s_min < t) & (s_max > -t)
     line_hits = line_hits | (length < 1e-9)  # a point: the bounding box test alone decides
     hit = blocked & y_overlap[:, None] & x_overlap[None, :] & line_hits
-    too_long = length > max_len + 1e-6
+    # The window is what limits the check, so test it directly: a length test alone needs a
+    # slack that grows with the coordinates (a full step at x ~ 100 rounds to 3 + 1e-5 in
+    # float32), and a slack too tight rejected good extensions far from the origin.
+    c1 = jnp.floor(hi[0] + SEGMENT_TOL).astype(jnp.int32)
+    r1 = jnp.floor(hi[1] + SEGMENT_TOL).astype(jnp.int32)
+    too_long = (length > max_len + LENGTH_SLACK) | (c1 - c0 >= w) | (r1 - r0 >= w)
     return ~(jnp.any(hit) | too_long)
 
 

@@ -45,6 +45,14 @@ class PlannerConfig:
     # How a rewire's cost drop reaches the subtree (both exact): "relax" pushes it down one
     # level per round from the rewired nodes; "doubling" re-sums every path by pointer jumping.
     cost_update: Literal["relax", "doubling"] = "doubling"
+    # How nearest-node, near-set and goal queries find their nodes (both exact, same results):
+    # "grid" looks in the buckets around the query (index.py), "scan" at the whole buffer.
+    index: Literal["grid", "scan"] = "grid"
+    # Nodes a bucket of the grid holds (None: bucket_spread times the mean occupancy of a full
+    # buffer (or of iterations + 1 nodes, if fewer), rounded up to a multiple of 8); queries
+    # touching a fuller bucket fall back.
+    bucket_cap: int | None = None
+    bucket_spread: float = 2.0
     # Runs vmapped together on one device; more go through in sequence (lax.map). On a CPU
     # small chunks keep the buffers in cache (docs/planner.md has the measurements).
     # None: 8 on a CPU, the whole batch on an accelerator (its lanes want width).
@@ -75,7 +83,13 @@ class PlannerConfig:
             bad("max_nodes", "must be >= 2 (the root and one more)")
         if self.iterations % self.record_every:
             bad("iterations", f"must be a multiple of record_every={self.record_every}")
-        for f in ("step", "goal_radius", "rewire_factor"):
+        if self.index not in ("grid", "scan"):
+            bad("index", "must be 'grid' or 'scan'")
+        if self.bucket_cap is not None and (not isinstance(self.bucket_cap, int)
+                                            or isinstance(self.bucket_cap, bool)
+                                            or self.bucket_cap < 1):
+            bad("bucket_cap", "must be None or a positive int")
+        for f in ("step", "goal_radius", "rewire_factor", "bucket_spread"):
             v = getattr(self, f)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 bad(f, "must be a positive finite number")

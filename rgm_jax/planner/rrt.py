@@ -16,9 +16,11 @@ import jax.numpy as jnp
 from flax import struct
 
 from rgm_jax.geometry import point_free, segment_free, segments_free
-from rgm_jax.planner import sampling
+from rgm_jax.planner import index, sampling
 from rgm_jax.planner.config import PlannerConfig
-from rgm_jax.planner.tree import Tree, empty_tree, extract_path, path_costs, relax_subtrees
+from rgm_jax.planner.rowwise import rowwise
+from rgm_jax.planner.tree import (Tree, empty_tree, extract_path, on_used, path_costs,
+                                  relax_subtrees)
 
 INF = jnp.float32(jnp.inf)
 REWIRE_EPS = 1e-6  # a rewire must gain more than this, so float ties can never close a cycle
@@ -40,12 +42,17 @@ class PlanResult:
     nodes: jax.Array  # [] i32, tree nodes used
     n_checks: jax.Array  # [] i32, segment collision checks made
     n_truncated: jax.Array  # [] i32, iterations whose near ball held more than k_near nodes
+    n_scans: jax.Array  # [3] i32, nearest / near-set / best-goal queries the grid could not
+    #                     answer, answered by a scan of the used slots
     tree: Tree | None  # the final tree (None unless config.keep_tree)
 
 
 @struct.dataclass
 class _State:
     tree: Tree
+    grid: index.Grid | None  # the bucket grid over the tree's nodes (None: cfg.index "scan")
+    goal_ids: jax.Array  # [Q] i32, nodes that connect to the goal, in index order
+    n_goal: jax.Array  # [] i32, how many (> Q: the list is incomplete, scan the buffer)
     best_cost: jax.Array
     best_node: jax.Array
     first_iter: jax.Array
@@ -54,6 +61,7 @@ class _State:
     done_iter: jax.Array
     n_checks: jax.Array
     n_truncated: jax.Array
+    n_scans: jax.Array
 
 
 def rewire_radius(n: jax.Array, H: int, W: int, cfg: PlannerConfig) -> jax.Array:
@@ -127,22 +135,6 @@ def _argmin(v_N: jax.Array) -> jax.Array:
     return jnp.min(jnp.where(v_N == m, jnp.arange(v_N.shape[0]), v_N.shape[0] - 1))
 
 
-def _count_upto(mask_N: jax.Array) -> jax.Array:
-    """Inclusive running count of a bool mask, ``[N]`` int32.
-
-    Two small matmuls over blocks of 32 instead of ``jnp.cumsum``: XLA:CPU lowers cumsum to a
-    padded reduce-window, far slower here (docs/planner.md has the measurement).
-    Exact: float32 holds integers up to 2^24.
-    """
-    N = mask_N.shape[0]
-    blk = 32
-    nb = -(-N // blk)
-    x = jnp.pad(mask_N.astype(jnp.float32), (0, nb * blk - N)).reshape(nb, blk)
-    inner = x @ jnp.triu(jnp.ones((blk, blk), jnp.float32))  # within-block inclusive
-    before = inner[:, -1] @ jnp.triu(jnp.ones((nb, nb), jnp.float32), 1)  # earlier blocks
-    return (inner + before[:, None]).reshape(-1)[:N].astype(jnp.int32)
-
-
 def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
     """Up to K node indices with ``d2 <= r2``, lowest index first, without a sort.
 
@@ -150,10 +142,126 @@ def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
     then the set is truncated, and ``n_truncated`` in the result counts it).
     """
     N = d2_N.shape[0]
-    csum = _count_upto(d2_N <= r2)
+    csum = index.count_upto(d2_N <= r2)
     idx_K = jnp.searchsorted(csum, jnp.arange(1, K + 1, dtype=jnp.int32), side="left",
                              method="scan_unrolled")
     return jnp.where(jnp.arange(K) < csum[-1], idx_K, N), csum[-1]
+
+
+def _first_min(v_M: jax.Array, ids_M: jax.Array, N: int):
+    """Smallest value of ``v_M`` and the lowest node id holding it (N when none is finite)."""
+    m = jnp.min(v_M)
+    return jnp.min(jnp.where(v_M == m, ids_M, N)), m
+
+
+def _nearest_scan(fast, x_N, y_N, n, p_2):
+    N = x_N.shape[0]
+    d2 = jnp.where(jnp.arange(N) < n, (x_N - p_2[0]) ** 2 + (y_N - p_2[1]) ** 2, INF)
+    i = _argmin(d2)
+    return i, d2[i]
+
+
+def _nearest_grid(grid, p_2, reach, H, W, cfg):
+    ids, bx, by, over, margin = index.block(grid, p_2, H, W, cfg, reach)
+    i, d2 = _first_min((bx - p_2[0]) ** 2 + (by - p_2[1]) ** 2, ids, cfg.max_nodes)
+    # Nodes outside the block are at least `margin` away; the slack covers float rounding.
+    return i, d2, ~over & (d2 < (margin * (1 - 1e-5)) ** 2)
+
+
+def _nearest(state: _State, p_2, need, H, W, cfg: PlannerConfig):
+    """Index and squared distance of the nearest node to ``p_2`` (the lowest index on ties),
+    and whether the 3 x 3 block could not tell (then the used slots were scanned)."""
+    tree = state.tree
+    if cfg.index == "scan":
+        return (*_nearest_scan(None, tree.x, tree.y, tree.n, p_2), jnp.array(False))
+    i, d2, sure = _nearest_grid(state.grid, p_2, 1, H, W, cfg)
+
+    miss = need & ~sure
+    i, d2 = _nearest_used(miss, (i, d2), tree.x, tree.y, tree.n, p_2)
+    return i, d2, miss
+
+
+@jax.custom_batching.custom_vmap
+def _nearest_used(need, fast, x_N, y_N, n, p_2):
+    """The nearest by a scan of the used slots, where ``need``; else ``fast``."""
+    return jax.lax.cond(need, lambda: on_used(
+        n, x_N.shape[0], lambda S: _nearest_scan(None, x_N[:S], y_N[:S], n, p_2)), lambda: fast)
+
+
+@_nearest_used.def_vmap
+def _nearest_used_rule(axis_size, in_batched, need, fast, x_N, y_N, n, p_2):
+    # Far queries are common (samples in unexplored space): scan every row at once over the
+    # used prefix of the fullest row that needs it, in iterations where any row does.
+    B = axis_size
+    need, fast, x_N, y_N, n, p_2 = jax.tree.map(
+        lambda x, b: x if b else jnp.broadcast_to(x, (B,) + jnp.shape(x)),
+        (need, fast, x_N, y_N, n, p_2),
+        (in_batched[0], in_batched[1], *in_batched[2:]))
+    N = x_N.shape[-1]
+
+    def run():
+        def on(S):
+            return jax.vmap(lambda x, y, m, p: _nearest_scan(None, x[:S], y[:S], m, p))(
+                x_N, y_N, n, p_2)
+        i, d2 = on_used(jnp.max(jnp.where(need, n, 1)), N, on)
+        return jnp.where(need, i, fast[0]), jnp.where(need, d2, fast[1])
+
+    return jax.lax.cond(jnp.any(need), run, lambda: fast), (True, True)
+
+
+def _near_scan(fast, x_N, y_N, n, p_2, r2):
+    N = x_N.shape[0]
+    d2 = jnp.where(jnp.arange(N) < n, (x_N - p_2[0]) ** 2 + (y_N - p_2[1]) ** 2, INF)
+    return _near_set(d2, r2, fast[0].shape[0])
+
+
+def _near(state: _State, p_2, r2, need, H, W, cfg: PlannerConfig):
+    """The first K node indices (in index order) within ``sqrt(r2)`` of ``p_2``, padded with N,
+    how many qualified in all, and whether the grid could not tell. The grid's answer comes in
+    bucket order, which changes nothing downstream: choose-parent breaks ties by the lowest
+    index."""
+    tree = state.tree
+    N, K = cfg.max_nodes, min(cfg.k_near, cfg.max_nodes)
+    if cfg.index == "scan":
+        return (*_near_scan((jnp.zeros(K),), tree.x, tree.y, tree.n, p_2, r2), jnp.array(False))
+    ids, bx, by, over, _ = index.block(state.grid, p_2, H, W, cfg)
+    nb_K, count = _near_set((bx - p_2[0]) ** 2 + (by - p_2[1]) ** 2, r2, K)
+    nb_K = jnp.where(nb_K < ids.shape[0], ids[jnp.minimum(nb_K, ids.shape[0] - 1)], N)
+
+    def slow(fast, x_N, y_N, n, p, r2):
+        def on(S):
+            nb, c = _near_scan(fast, x_N[:S], y_N[:S], n, p, r2)
+            return jnp.where(nb < S, nb, N), c
+        return on_used(n, N, on)
+
+    # More than K in the ball: the first K by index may lie in any bucket: scan in order.
+    scan = need & (over | (count > K))
+    return (*rowwise(slow)(scan, (nb_K, count), tree.x, tree.y, tree.n, p_2, r2), scan)
+
+
+def _best_goal_scan(fast, cost_N, goal_dist_N):
+    via = cost_N + goal_dist_N
+    i = _argmin(via)
+    return i, via[i]
+
+
+def _best_goal(state: _State, tree: Tree, cfg: PlannerConfig):
+    """The node whose path through to the goal is cheapest, that cost, and whether the list of
+    goal nodes was too short to tell."""
+    if cfg.index == "scan":
+        return (*_best_goal_scan(None, tree.cost, tree.goal_dist), jnp.array(False))
+    N = cfg.max_nodes
+    Q = state.goal_ids.shape[0]
+    g = jnp.minimum(state.goal_ids, N - 1)
+    via = jnp.where(jnp.arange(Q) < state.n_goal, tree.cost[g] + tree.goal_dist[g], INF)
+    i, c = _first_min(via, state.goal_ids, N)
+    i = jnp.where(jnp.isfinite(c), i, 0)  # as the scan's argmin over all-inf
+
+    def slow(fast, cost_N, goal_dist_N, n):
+        return on_used(n, N, lambda S: _best_goal_scan(None, cost_N[:S], goal_dist_N[:S]))
+
+    scan = state.n_goal > Q
+    return (*rowwise(slow)(scan, (i, c), tree.cost, tree.goal_dist, tree.n), scan)
 
 
 def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: PlannerConfig):
@@ -163,13 +271,13 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     L = cfg.max_segment
     tree = state.tree
     active = (state.done_iter < 0) & (tree.n < N)
-    used = jnp.arange(N) < tree.n
 
     x_rand = _sample(u, state, start, goal, cdf, H, W, cfg)
-    d2 = jnp.where(used, (tree.x - x_rand[0]) ** 2 + (tree.y - x_rand[1]) ** 2, INF)
-    i_near = _argmin(d2)
+    i_near, d2_near, scan_nearest = _nearest(state, x_rand, active, H, W, cfg)
+    scan_near = scan_goal = jnp.array(False)
+    i_near = jnp.minimum(i_near, N - 1)  # an inactive run's grid answer may be empty
     x_near = jnp.stack([tree.x[i_near], tree.y[i_near]])
-    dist = jnp.sqrt(d2[i_near])
+    dist = jnp.sqrt(d2_near)
     x_new = x_near + (x_rand - x_near) * jnp.minimum(1.0, cfg.step / jnp.maximum(dist, 1e-12))
     tried = active & (dist > 1e-6) & point_free(occ, x_new)
     ok = tried & segment_free(occ, x_near, x_new, L)
@@ -180,14 +288,13 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     parent_new, edge_new = i_near, e_near
     parent, edge = tree.parent, tree.edge
     if cfg.rewires:
-        d2n = jnp.where(used, (tree.x - x_new[0]) ** 2 + (tree.y - x_new[1]) ** 2, INF)
         if cfg.neighbors == "radius":
             r2 = rewire_radius(tree.n, H, W, cfg) ** 2
         else:
             # The k(n)-th smallest distance would need a sort; the k-nearest variant takes the
             # ball of the step instead and keeps the nearest k(n) of the K collected.
             r2 = jnp.float32(cfg.step**2)
-        nb_K, count = _near_set(d2n, r2, K)
+        nb_K, count, scan_near = _near(state, x_new, r2, ok, H, W, cfg)
         n_truncated += (ok & (count > K)).astype(jnp.int32)
         valid = nb_K < N
         nb = jnp.minimum(nb_K, N - 1)
@@ -201,20 +308,27 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         free_K = in_set & segments_free(occ, p_K, jnp.broadcast_to(x_new, (K, 2)), L)
         n_checks += jnp.sum(in_set).astype(jnp.int32)
         cost_K = tree.cost[nb]
-        # Choose parent: the cheapest collision-free near node, else the nearest.
+        # Choose parent: the cheapest collision-free near node (the lowest index on ties, so
+        # the order of the near set does not matter), else the nearest.
         via_K = jnp.where(free_K, cost_K + nd_K, INF)
-        j = _argmin(via_K)
-        better = via_K[j] < tree.cost[i_near] + e_near
+        p_best, via_best = _first_min(via_K, nb, N)
+        j = _argmin(jnp.where(nb == p_best, via_K, INF))
+        better = via_best < tree.cost[i_near] + e_near
         parent_new = jnp.where(better, nb[j], i_near)
         edge_new = jnp.where(better, nd_K[j], e_near)
         c_new = tree.cost[parent_new] + edge_new
         # Rewire: near nodes that are cheaper through x_new hang from it.
         rewire_K = free_K & (c_new + nd_K < cost_K - REWIRE_EPS)
         nb_drop = jnp.where(rewire_K, nb, N)  # out of bounds: dropped by the scatter
+        # The writes below must come after every read above, or XLA keeps the old buffers
+        # alive by copying them whole each iteration: make the slot depend on the reads (the
+        # test is always true, but the compiler cannot know).
+        ok &= (jnp.min(nd_K) > -1.0) & (jnp.min(cost_K) > -INF) & (count >= 0)
         parent = parent.at[nb_drop].set(tree.n, mode="drop")
         edge = edge.at[nb_drop].set(nd_K, mode="drop")
         rewired = jnp.any(rewire_K)
     slot = jnp.where(ok, tree.n, N)
+    n_used = tree.n + ok.astype(jnp.int32)
     parent = parent.at[slot].set(parent_new, mode="drop")
     edge = edge.at[slot].set(edge_new, mode="drop")
     px = tree.x.at[slot].set(x_new[0], mode="drop")
@@ -223,7 +337,7 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     if cfg.rewires:
         # A rewire lowers the cost of the whole subtree below it, exactly.
         if cfg.cost_update == "doubling":
-            cost = jnp.where(rewired, path_costs(parent, edge, rewired), cost)
+            cost = jnp.where(rewired, path_costs(parent, edge, rewired, n_used), cost)
         else:
             cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
             fresh = jnp.zeros((N,), bool).at[nb_drop].set(True, mode="drop")
@@ -235,12 +349,19 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     n_checks += near_goal.astype(jnp.int32)
     goal_dist = tree.goal_dist.at[slot].set(jnp.where(goal_free, g_dist, INF), mode="drop")
     n = tree.n + ok.astype(jnp.int32)
-    tree = Tree(x=px, y=py, parent=parent, edge=edge, cost=cost, goal_dist=goal_dist, n=n)
+    new_tree = Tree(x=px, y=py, parent=parent, edge=edge, cost=cost, goal_dist=goal_dist, n=n)
+    grid = state.grid
+    if cfg.index == "grid":
+        grid = index.insert(grid, ok, tree.n, x_new, H, W, cfg)
+    Q = state.goal_ids.shape[0]
+    goal_ids = state.goal_ids.at[jnp.where(goal_free & (state.n_goal < Q), state.n_goal, Q)].set(
+        tree.n, mode="drop")
+    n_goal = state.n_goal + goal_free.astype(jnp.int32)
+    tree = new_tree
+    state = state.replace(grid=grid, goal_ids=goal_ids, n_goal=n_goal)
 
     if cfg.rewires:
-        via_goal = cost + goal_dist
-        best_node = _argmin(via_goal)
-        best_cost = via_goal[best_node]
+        best_node, best_cost, scan_goal = _best_goal(state, tree, cfg)
     else:  # costs never change without rewiring: only the new node can improve the best
         c_goal = jnp.where(goal_free, cost[jnp.minimum(slot, N - 1)] + g_dist, INF)
         better = c_goal < state.best_cost
@@ -258,6 +379,9 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     done_iter = jnp.where(stop, it, state.done_iter)
     return _State(
         tree=tree,
+        grid=grid,
+        goal_ids=goal_ids,
+        n_goal=n_goal,
         best_cost=best_cost,
         best_node=best_node,
         first_iter=first_iter,
@@ -266,6 +390,33 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         done_iter=done_iter,
         n_checks=n_checks,
         n_truncated=n_truncated,
+        n_scans=state.n_scans + jnp.stack([scan_nearest, scan_near, scan_goal & active]).astype(
+            jnp.int32),
+    )
+
+
+def _goal_cap(H: int, W: int, cfg: PlannerConfig) -> int:
+    """Goal-connected nodes kept in a list (more: the best goal node is found by a scan)."""
+    return index.dims(H, W, cfg)[2] if cfg.index == "grid" else 1
+
+
+def init_state(start_2: jax.Array, H: int, W: int, cfg: PlannerConfig) -> _State:
+    """The state before the first iteration: the root alone."""
+    R = len(cfg.target_ratios)
+    return _State(
+        tree=empty_tree(start_2, cfg.max_nodes),
+        grid=index.empty_grid(start_2, H, W, cfg) if cfg.index == "grid" else None,
+        goal_ids=jnp.full((_goal_cap(H, W, cfg),), cfg.max_nodes, jnp.int32),
+        n_goal=jnp.array(0, jnp.int32),
+        best_cost=INF,
+        best_node=jnp.array(0, jnp.int32),
+        first_iter=jnp.array(-1, jnp.int32),
+        first_cost=INF,
+        hit_iter=jnp.full((R,), -1, jnp.int32),
+        done_iter=jnp.array(-1, jnp.int32),
+        n_checks=jnp.array(0, jnp.int32),
+        n_truncated=jnp.array(0, jnp.int32),
+        n_scans=jnp.zeros((3,), jnp.int32),
     )
 
 
@@ -293,18 +444,7 @@ def plan_one(
     else:
         cdf = jnp.zeros((1,), jnp.float32)
     opt_cost = jnp.asarray(opt_cost, jnp.float32)
-    R = len(cfg.target_ratios)
-    state = _State(
-        tree=empty_tree(start, cfg.max_nodes),
-        best_cost=INF,
-        best_node=jnp.array(0, jnp.int32),
-        first_iter=jnp.array(-1, jnp.int32),
-        first_cost=INF,
-        hit_iter=jnp.full((R,), -1, jnp.int32),
-        done_iter=jnp.array(-1, jnp.int32),
-        n_checks=jnp.array(0, jnp.int32),
-        n_truncated=jnp.array(0, jnp.int32),
-    )
+    state = init_state(start, H, W, cfg)
 
     def record(state, c):
         # One draw for the whole chunk: record c's randomness depends on (key, c) only.
@@ -350,5 +490,6 @@ def plan_one(
         nodes=state.tree.n,
         n_checks=state.n_checks,
         n_truncated=state.n_truncated,
+        n_scans=state.n_scans,
         tree=state.tree if cfg.keep_tree else None,
     )

@@ -88,20 +88,76 @@ def _path_costs(parent_N, edge_N, run, root_N):
     return jax.lax.while_loop(cond, body, (edge_N, parent_N, jnp.array(0, jnp.int32)))[0]
 
 
+def _prefixes(N: int) -> tuple[int, ...]:
+    """Buffer prefixes the cost update may work on: N, N/2, N/4, ... down to 256 slots."""
+    sizes = [N]
+    while sizes[-1] % 2 == 0 and sizes[-1] // 2 >= 256:
+        sizes.append(sizes[-1] // 2)
+    return tuple(sizes)
+
+
+def on_used(n: jax.Array, N: int, fn):
+    """``fn(S)`` for the shortest prefix ``S`` of an ``N``-slot buffer that holds the ``n`` used
+    slots (a real branch only where ``n`` is not batched)."""
+    sizes = _prefixes(N)
+    k = jnp.sum(jnp.asarray(sizes[1:]) >= n).astype(jnp.int32)
+    return jax.lax.switch(k, [lambda S=S: fn(S) for S in sizes])
+
+
+def _on_prefix(fn, parent_BxN, edge_BxN, run_B, n_B):
+    """``fn`` (a flat doubling over B problems laid end to end) on the shortest prefix of the
+    buffers that holds every running problem's used slots; the slots past it stay 0, which is
+    what they are as unused slots (edge 0, parent the root)."""
+    B, N = parent_BxN.shape
+    sizes = _prefixes(N)
+    need = jnp.max(jnp.where(run_B, n_B, 1))
+    k = jnp.sum(jnp.asarray(sizes[1:]) >= need).astype(jnp.int32)  # smallest size >= need
+
+    def on(S):
+        def f():
+            off = (jnp.arange(B, dtype=parent_BxN.dtype) * S)[:, None]
+            flat = fn((parent_BxN[:, :S] + off).reshape(-1), edge_BxN[:, :S].reshape(-1),
+                      jnp.broadcast_to(run_B[:, None], (B, S)).reshape(-1),
+                      jnp.broadcast_to(off, (B, S)).reshape(-1))
+            return jnp.pad(flat.reshape(B, S), ((0, 0), (0, N - S)))
+        return f
+
+    return jax.lax.switch(k, [on(S) for S in sizes])
+
+
 @jax.custom_batching.custom_vmap
-def path_costs(parent_N: jax.Array, edge_N: jax.Array, run: jax.Array | bool = True) -> jax.Array:
+def _path_costs_used(parent_N, edge_N, run, n):
+    return _on_prefix(_path_costs, parent_N[None], edge_N[None], jnp.asarray(run)[None],
+                      jnp.asarray(n)[None])[0]
+
+
+@_path_costs_used.def_vmap
+def _path_costs_rule(axis_size, in_batched, parent, edge, run, n):
+    B = axis_size
+    parent, edge, run, n = [x if b else jnp.broadcast_to(x, (B,) + jnp.shape(x))
+                            for x, b in zip((parent, edge, run, n), in_batched, strict=True)]
+    if parent.ndim != 2:  # nested vmaps: every problem of every level, end to end
+        return _path_costs_used(parent.reshape(-1, parent.shape[-1]),
+                                edge.reshape(-1, edge.shape[-1]), run.reshape(-1),
+                                n.reshape(-1)).reshape(parent.shape), True
+    return _on_prefix(_path_costs, parent, edge, run, n), True
+
+
+def path_costs(parent_N: jax.Array, edge_N: jax.Array, run: jax.Array | bool = True,
+               n: jax.Array | int | None = None) -> jax.Array:
     """Exact cost-to-root of every node by pointer doubling: ``cost[i] = sum of edges to root``.
 
     Node 0 is the root. After round k, ``acc[i]`` sums the 2^k edges above i and ``nxt[i]`` is
     the 2^k-th ancestor, so ceil(log2(depth + 1)) rounds suffice; the loop stops once every
     pointer reached the root, which keeps shallow trees cheap. The round cap only guards
     against a cycle. With ``run`` False no round is made (the result is then meaningless):
-    under ``vmap`` the loop runs only as long as the deepest tree that needs it.
+    under ``vmap`` the loop runs only as long as the deepest tree that needs it. ``n``, the used
+    slots, lets the work skip the unused end of the buffer (its costs come back 0); under
+    ``vmap`` the prefix is the longest running problem's.
     """
-    return _path_costs(parent_N, edge_N, run, 0)
-
-
-path_costs.def_vmap(_flat_vmap_rule(_path_costs, 2))
+    N = parent_N.shape[-1]
+    n = jnp.asarray(N if n is None else n, jnp.int32)
+    return _path_costs_used(parent_N, edge_N, jnp.asarray(run), n)
 
 
 def _relax_subtrees(parent_N, edge_N, cost_N, fresh_N, root_N):
