@@ -4,8 +4,9 @@
 
 Measures, side by side in one process: rrt50 and corridor problems per second at the small
 preset's planning resolution (64) and the paper's (201), and the batch iterator's batches per
-second; with ``--small-build DIR`` (a finished ``rgm-jax data build --preset small``) it
-also reads that build's wall time from DIR/build_time.json and extrapolates the paper preset.
+second, and extrapolates the paper preset's build from its rrt50 rate; with ``--small-build
+DIR`` (a finished ``rgm-jax data build --preset small``) it also reports that build's wall
+time from DIR/build_time.json.
 Writes ``data_bench.json`` and ``data_bench.md``.
 """
 
@@ -88,19 +89,19 @@ def main(argv=None) -> None:
         next(it)
     res["iterator"] = dict(batch_size=32, resolution=s,
                            batches_per_s=100 / (time.perf_counter() - t))
+    n_paper = sum(p.maps * p.pairs for p in data.PRESETS["paper"].parts)
+    res["build"] = dict(
+        paper_problems=n_paper,
+        paper_extrapolated_h=n_paper / res["paper"]["rrt50_problems_per_s"] / 3600,
+        note="paper extrapolated from the measured rrt50 rate at 201 x 201 (ground truth "
+        "dominates the build)",
+    )
     if a.small_build:
         bt = json.loads((a.small_build / "build_time.json").read_text())
         man = json.loads((a.small_build / "manifest.json").read_text())
-        n_small = sum(c["problems"] for f in man["counts"].values() for c in f.values())
-        n_paper = sum(p.maps * p.pairs for p in data.PRESETS["paper"].parts)
-        per_problem_paper = 1 / res["paper"]["rrt50_problems_per_s"]
-        res["build"] = dict(
+        res["build"].update(
             small_wall_s=bt["wall_s"],
-            small_problems=n_small,
-            paper_problems=n_paper,
-            paper_extrapolated_h=n_paper * per_problem_paper / 3600,
-            note="paper extrapolated from the measured rrt50 rate at 201 x 201 (ground truth "
-            "dominates the build); small measured end to end",
+            small_problems=sum(c["problems"] for f in man["counts"].values() for c in f.values()),
         )
     res["machine"] = machine.describe()
     a.out.mkdir(parents=True, exist_ok=True)
@@ -116,12 +117,11 @@ def main(argv=None) -> None:
                      f"{r['rrt_iterations']} |")
     lines += ["", f"Iterator: {res['iterator']['batches_per_s']:.0f} batches/s of 32 x 64 x 64 "
               "(map, state, heuristic), on one core, from memory."]
-    if "build" in res:
-        b = res["build"]
-        lines += ["", f"`rgm-jax data build --preset small`: {b['small_wall_s']:.0f} s for "
-                  f"{b['small_problems']} problems. `paper` ({b['paper_problems']} problems at "
-                  f"201 x 201): about {b['paper_extrapolated_h']:.1f} h extrapolated "
-                  f"({b['note']})."]
+    b = res["build"]
+    small = (f"`rgm-jax data build --preset small`: {b['small_wall_s']:.0f} s for "
+             f"{b['small_problems']} problems. " if "small_wall_s" in b else "")
+    lines += ["", f"{small}`paper` ({b['paper_problems']} problems at 201 x 201): about "
+              f"{b['paper_extrapolated_h']:.1f} h extrapolated ({b['note']})."]
     (a.out / "data_bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

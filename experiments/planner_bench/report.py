@@ -195,7 +195,8 @@ def _tree_sizes(c: dict) -> list[str]:
         "shorter run's cost curve is the longer one's start (the window is exactly the last "
         "quarter of the longer run).",
         "",
-        "jnp grid: the same runs with `index=\"grid\"` (the bucket grid; same trees).",
+        "jnp: `index=\"scan\"` (every query scans the buffer); jnp grid: the same runs with "
+        "`index=\"grid\"` (the bucket grid, the default; same trees).",
         "",
         "| n | window (iterations) | jnp nodes | jnp us/it | jnp grid us/it | jnp same prefix "
         "| OMPL nodes | OMPL us/it | OMPL same prefix | jnp / OMPL |",

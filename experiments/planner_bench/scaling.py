@@ -4,8 +4,8 @@ grows, and HRRT* beside RRT*.
 * ``map_201``: the fixed maps at 201 x 201 (the paper's planning size), a long budget, jnp
   planner and OMPL on the same problems, as one more row beside the 64 x 64 ones.
 * ``tree_size_curve``: microseconds per iteration near tree sizes n, for the jnp planner
-  (B = 1, ``max_nodes = n + 1``: the buffer a run of n iterations needs; with the default
-  whole-buffer queries and with the bucket-grid index) and OMPL. Each size
+  (B = 1, ``max_nodes = n + 1``: the buffer a run of n iterations needs; with whole-buffer
+  queries, ``index="scan"``, and with the bucket grid) and OMPL. Each size
   times runs of 3n/4 and of n iterations with the same key or seed and the same record chunks,
   and divides the difference of their wall times by n/4: what is left is the cost of the
   iterations from 3n/4 to n, at the tree sizes those reach, with compile and setup cancelled.
@@ -88,7 +88,7 @@ def tree_size_curve(probs, st: dict, base: PlannerConfig, seed: int, bar) -> dic
     b = names.index(st["map"])
     rows = []
     for n in st["sizes"]:
-        hi = base.replace(iterations=n, max_nodes=n + 1, record_every=n // 4)
+        hi = base.replace(iterations=n, max_nodes=n + 1, record_every=n // 4, index="scan")
         lo = hi.replace(iterations=3 * n // 4)
         row = dict(n=n, window=[lo.iterations, hi.iterations])
         bar.set_description(f"tree size {n}: jnp")
@@ -102,7 +102,7 @@ def tree_size_curve(probs, st: dict, base: PlannerConfig, seed: int, bar) -> dic
             prefix_same=bool(np.array_equal(np.asarray(r_lo.cost_curve[0]),
                                             np.asarray(r_hi.cost_curve[0])[:3])),
         )
-        # The same run with the bucket-grid index (same results, different cost).
+        # The same runs with the bucket-grid index (same trees, different cost).
         bar.set_description(f"tree size {n}: jnp grid")
         (g_lo, _), (g_hi, rg) = (_jnp_run_s(occ[b], start[b], goal[b], c.replace(index="grid"),
                                             seed, st["reps"]) for c in (lo, hi))
