@@ -3,9 +3,32 @@ files. Session-scoped, so the compiled train step and the run are made once for 
 
 Tests run with ``jax_numpy_rank_promotion="raise"``: an implicit broadcast between arrays of
 different ranks is an error here, so a shape bug cannot hide behind broadcasting.
+
+The subprocesses the tests start share one persistent XLA compilation cache, a fresh directory
+for the session, removed at its end: a program that one of them compiled, the next one (a
+resumed run, a rerun build) loads instead of compiling it again. A hit loads the very
+executable a compilation would make, so no test sees other code. This process compiles most of
+its programs once, and writing every executable would cost more than the few repeats save, so
+it does not use the cache. (A ``JAX_COMPILATION_CACHE_DIR`` set beforehand is used instead, by
+this process too, and kept.)
+
+Tests whose work is other processes run that work in the background from the start of the
+session (``Background`` below), on the core the in-process tests leave idle.
 """
 
+import atexit
+import gc
 import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import types
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -14,6 +37,10 @@ import pytest
 from rgm_jax import data, train, train_loop
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # read by JAX at import: children only
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="rgm-jax-xla-cache-")
+    atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 TINY_MODEL = train.PRESETS["tiny"]
 TINY_RUN = train_loop.RunConfig(steps=6, batch_size=4, save_every=3, eval_every=3,
@@ -48,6 +75,163 @@ def write_fake_dataset(root, cfg=data.PRESETS["tiny"], P=12):
                            sha256=data._write_npz_atomic(root / f, arrays)))
     data._write_manifest(root / "manifest.json", cfg, shards, complete=True)
     return root
+
+
+# Runs a command and kills it with SIGKILL once ``path`` exists and holds ``count`` lines that
+# contain ``needle``: a process of its own, so that no pause of the test process (a long call
+# that holds the GIL) can let the command run past the point. Exits 0 once it has killed it.
+KILL_WHEN = """
+import signal, subprocess, sys, time
+path, needle, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
+p = subprocess.Popen(sys.argv[4:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+def reached():
+    try:
+        with open(path) as f:
+            return sum(needle in line for line in f) >= count
+    except FileNotFoundError:
+        return False
+
+t0 = time.monotonic()
+while p.poll() is None and not reached():
+    if time.monotonic() - t0 > 300:
+        p.kill()
+        sys.exit(f"{path} never got there")
+    time.sleep(0.005)
+p.send_signal(signal.SIGKILL)
+sys.exit(0 if p.wait() == -signal.SIGKILL else "it ended before the kill")
+"""
+
+
+class Background:
+    """Work that is other processes, started when the session starts and run one job after
+    another in a thread, so that it overlaps the tests before the one that needs it.
+
+    A test names its job with ``@pytest.mark.background.with_args(job)`` (given a bare
+    callable, a mark decorates it) and gets what ``job(ctx)`` returned, or what it raised,
+    from ``background.result(job)``. ``ctx`` has ``tmp`` (a fresh directory), ``popen``
+    (``subprocess.Popen`` whose process, and what it starts, is killed if the session ends
+    first), ``kill_when`` and ``fake_dataset``. A job only starts and watches subprocesses:
+    JAX work in this process would land in the middle of another test (and in what the tests
+    that count compilations count). Under pytest-xdist, or for a test not collected at the
+    start, the job starts when its test asks for it."""
+
+    def __init__(self):
+        self._pool = None
+        self._futures = {}
+        self._procs = []
+        self._root = None
+        self._closed = False
+        self._lock = threading.Lock()
+
+    def submit(self, job):
+        if job not in self._futures:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="background")
+                self._root = Path(tempfile.mkdtemp(prefix="rgm-jax-background-"))
+            tmp = self._root / job.__name__
+            tmp.mkdir()
+            ctx = types.SimpleNamespace(tmp=tmp, popen=self._popen, kill_when=self._kill_when,
+                                        fake_dataset=write_fake_dataset)
+            self._futures[job] = self._pool.submit(job, ctx)
+        return self._futures[job]
+
+    def result(self, job):
+        return self.submit(job).result()
+
+    def _popen(self, *args, **kwargs) -> subprocess.Popen:
+        with self._lock:
+            if self._closed:  # the session ended while the job ran: start nothing more
+                raise RuntimeError("the test session is over")
+            # a session of its own: closing kills the process group, what it started too
+            p = subprocess.Popen(*args, start_new_session=True, **kwargs)
+            self._procs.append(p)
+        return p
+
+    def _kill_when(self, cmd, path, needle="", count=0, env=None) -> str:
+        """Run ``cmd`` and SIGKILL it once ``path`` holds ``count`` lines with ``needle`` (or,
+        with ``count`` 0, once it exists); "" when it was killed so, else what went wrong."""
+        p = self._popen([sys.executable, "-c", KILL_WHEN, str(path), needle, str(count), *cmd],
+                        env=env, stderr=subprocess.PIPE, text=True)
+        err = p.communicate(timeout=900)[1]
+        return "" if p.returncode == 0 else err.strip()[-2000:] or f"exit {p.returncode}"
+
+    def close(self):
+        with self._lock:
+            self._closed = True
+        for p in self._procs:
+            if p.poll() is None:  # not reaped, so the group is still its own
+                os.killpg(p.pid, signal.SIGKILL)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            shutil.rmtree(self._root, ignore_errors=True)
+
+
+BACKGROUND = Background()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "background(job): the test's work runs as a background "
+                            "job from the start of the session (tests/conftest.py)")
+
+
+def pytest_collection_finish(session):
+    if hasattr(session.config, "workerinput") or session.config.option.collectonly:
+        return
+    for item in session.items:  # in the order the tests will ask for them
+        if (m := item.get_closest_marker("background")) is not None:
+            BACKGROUND.submit(m.args[0])
+
+
+def pytest_sessionfinish(session):
+    BACKGROUND.close()
+
+
+@pytest.fixture(scope="session")
+def background():
+    """The session's ``Background``: ``background.result(job)``."""
+    return BACKGROUND
+
+
+def _mapped_regions() -> tuple[int, int] | None:
+    """Memory mappings this process holds and the kernel's limit on them (Linux), else None."""
+    try:
+        with open("/proc/self/maps") as f:
+            n = sum(1 for _ in f)
+        return n, int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@pytest.fixture(autouse=True)
+def _release_programs_near_the_map_limit():
+    """Drops JAX's compiled programs after a test once this process holds more than half the
+    memory mappings the kernel allows it.
+
+    XLA:CPU maps every kernel it compiles into memory of its own (code, constants, data:
+    three mappings each), and keeps them while the program is cached. The suite compiles
+    thousands of programs in one process; past ``vm.max_map_count`` (65530 by default) the
+    next compilation cannot map its code and the process dies inside the compiler (SIGSEGV or
+    SIGABRT, with no Python error). Clearing the caches unmaps them; a later test that needs
+    a dropped program compiles it again."""
+    yield
+    held = _mapped_regions()
+    if held is not None:
+        MAPS["most"] = max(MAPS["most"], held[0])
+        if held[0] > held[1] // 2:
+            jax.clear_caches()
+            gc.collect()
+            MAPS["releases"] += 1
+
+
+MAPS = {"most": 0, "releases": 0}
+
+
+def pytest_terminal_summary(terminalreporter):
+    if MAPS["most"]:
+        terminalreporter.write_line(
+            f"memory mappings: at most {MAPS['most']} after a test; compiled programs released "
+            f"{MAPS['releases']} times (tests/conftest.py)")
 
 
 @pytest.fixture(scope="session")

@@ -245,30 +245,33 @@ def test_augmented_batches_resume_and_use_every_symmetry(built):
     assert sum(np.array_equal(a, o) for a, o in pairs) < len(pairs)
 
 
-@pytest.mark.slow
-def test_a_build_killed_with_sigkill_then_rerun_equals_an_uninterrupted_one(built, tmp_path):
+def _killed_build_rerun(ctx):
+    """``rgm-jax data build --preset tiny`` killed with SIGKILL once the first shard is in the
+    manifest, in the middle of the next one, then run again to its end; ``(folder, the
+    manifest the kill left)``. A background job (tests/conftest.py)."""
     import os
-    import signal
     import subprocess
     import sys
-    import time
 
-    out, man = built
-    run = tmp_path / "killed"
+    run = ctx.tmp / "killed"
     cmd = [sys.executable, "-m", "rgm_jax.cli", "data", "build", "--preset", "tiny", "--out",
            str(run)]
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.monotonic()
-    # kill once the first shard is in the manifest, in the middle of the next one
-    while p.poll() is None and not (run / "manifest.json").exists():
-        assert time.monotonic() - t0 < 300, "the build never wrote its manifest"
-        time.sleep(0.01)
-    p.send_signal(signal.SIGKILL)
-    assert p.wait() == -signal.SIGKILL, "the build finished before the kill"
+    why = ctx.kill_when(cmd, run / "manifest.json", env=env)
+    assert not why, f"the kill once the manifest was written: {why}"
     half = json.loads((run / "manifest.json").read_text())
+    again = ctx.popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    err = again.communicate(timeout=600)[1]
+    assert again.returncode == 0, err[-2000:]
+    return run, half
+
+
+@pytest.mark.slow
+@pytest.mark.background.with_args(_killed_build_rerun)
+def test_a_build_killed_with_sigkill_then_rerun_equals_an_uninterrupted_one(built, background):
+    out, man = built
+    run, half = background.result(_killed_build_rerun)
     assert not half["complete"] and len(half["shards"]) < len(man["shards"])
-    assert subprocess.run(cmd, env=env, capture_output=True, timeout=600).returncode == 0
     again = json.loads((run / "manifest.json").read_text())
     assert again["complete"] and again["shards"] == man["shards"]  # same files, same hashes
     assert _files(run) == _files(out)

@@ -11,7 +11,9 @@ from rgm_jax.eval_suite import fmt_speedup
 
 pytestmark = pytest.mark.slow  # the whole demo, end to end
 
-CFG = demo.DemoConfig(preset="tiny", per_family=2, seeds=2, iterations=300, tree_iterations=100,
+# One problem per family: every family's planning batch has the same shape, so each method's
+# planner compiles once, not once per family.
+CFG = demo.DemoConfig(preset="tiny", per_family=1, seeds=2, iterations=300, tree_iterations=100,
                       featured=1, train_steps=2)
 
 

@@ -2,10 +2,8 @@
 resumed, ends with the parameters of a run that was never killed."""
 
 import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -31,33 +29,40 @@ def _train_lines(run) -> int:
     return sum('"kind": "train"' in ln for ln in f.read_text().splitlines())
 
 
-@pytest.mark.slow  # a subprocess that is killed and resumed
-def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(tmp_path, run_files,
-                                                                            fake_dataset):
-    (tmp_path / "data").mkdir()
-    data = fake_dataset(tmp_path / "data")
+def _kill_and_resume(ctx):
+    """The uninterrupted run, then the one killed with SIGKILL at a step drawn from a fixed
+    seed (a failure names it and the same command reproduces it), then its resume; each to
+    its end. Returns ``(folder, kill_after, killed_at)``. A background job (tests/conftest.py):
+    it overlaps the tests before this one. The runs go one after another, so the later two
+    load the compiled programs of the first (the session's compilation cache)."""
+    (ctx.tmp / "data").mkdir()
+    data = ctx.fake_dataset(ctx.tmp / "data")
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    ref = subprocess.Popen(_train_cmd(data, tmp_path / "ref"), env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    # a step drawn from a fixed seed: a failure names it and the same command reproduces it
+    ref = ctx.popen(_train_cmd(data, ctx.tmp / "ref"), env=env, stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE, text=True)
+    err = ref.communicate(timeout=600)[1]
+    assert ref.returncode == 0, err[-2000:]
     kill_after = int(np.random.default_rng(KILL_SEED).integers(3, STEPS - 8))
-    run = tmp_path / "killed"
-    victim = subprocess.Popen(_train_cmd(data, run), env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
-    t0 = time.monotonic()
-    while _train_lines(run) < kill_after and victim.poll() is None:
-        assert time.monotonic() - t0 < 300, "the run never got going"
-        time.sleep(0.005)
-    victim.send_signal(signal.SIGKILL)
-    assert victim.wait() == -signal.SIGKILL, f"the run ended before the kill at {kill_after}"
+    run = ctx.tmp / "killed"
+    why = ctx.kill_when(_train_cmd(data, run), run / "metrics.jsonl", '"kind": "train"',
+                        kill_after, env=env)
+    assert not why, f"the kill after {kill_after} train lines: {why}"
     killed_at = _train_lines(run)
     assert killed_at < STEPS, (kill_after, killed_at)
-    resumed = subprocess.run(_train_cmd(data, run, "--resume"), env=env, capture_output=True,
-                             text=True, timeout=600)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert ref.wait(timeout=600) == 0, ref.stderr.read()[-2000:]
+    resumed = ctx.popen(_train_cmd(data, run, "--resume"), env=env, stdout=subprocess.DEVNULL,
+                        stderr=subprocess.PIPE, text=True)
+    err = resumed.communicate(timeout=600)[1]
+    assert resumed.returncode == 0, err[-2000:]
+    return ctx.tmp, kill_after, killed_at
 
-    a, _ = checkpoint.load(tmp_path / "ref")
+
+@pytest.mark.slow  # subprocesses, one killed and resumed
+@pytest.mark.background.with_args(_kill_and_resume)
+def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(background,
+                                                                            run_files):
+    root, kill_after, killed_at = background.result(_kill_and_resume)
+    run = root / "killed"
+    a, _ = checkpoint.load(root / "ref")
     b, _ = checkpoint.load(run)
     assert int(a.step) == int(b.step) == STEPS
     assert all(np.array_equal(x, y) for x, y in zip(run_files.leaves(a), run_files.leaves(b),
@@ -65,7 +70,7 @@ def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(tmp_p
         f"killed after {killed_at} steps (drawn: {kill_after}, seed {KILL_SEED})"
     for kind in ("train", "eval"):  # the log is the uninterrupted run's, line for line
         assert run_files.lines(run / "metrics.jsonl", kind) == run_files.lines(
-            tmp_path / "ref" / "metrics.jsonl", kind), f"killed after {killed_at} steps"
+            root / "ref" / "metrics.jsonl", kind), f"killed after {killed_at} steps"
 
 
 def test_a_torn_last_metrics_line_is_dropped_on_resume(tmp_path):

@@ -1,6 +1,7 @@
 """Per-step BatchNorm statistics and per-step GRU weights of the generator (tiny sizes)."""
 
 import dataclasses
+import functools
 
 import flax.linen as nn
 import jax
@@ -14,6 +15,16 @@ from rgm_jax.models.per_step import StepBatchNorm
 
 CFG = train.PRESETS["tiny"]
 S = CFG.size
+
+
+@functools.cache
+def _initial_state(step_stats: bool) -> train.TrainState:
+    """The tiny preset's initial state, with per-step or shared statistics, made once for the
+    module (each layout of the statistics is one compilation of the init). Read only."""
+    # CFG itself, not an equal copy: the compiled init hands back the config object it was
+    # traced with, and tests/test_train.py checks that a step keeps the very object it got
+    cfg = CFG if step_stats == CFG.step_stats else dataclasses.replace(CFG, step_stats=step_stats)
+    return train.init_state(jax.random.key(0), cfg)
 
 
 def _x(key, shape=(4, 6, 6, 5)):
@@ -77,7 +88,7 @@ def _gaps(step_stats: bool) -> tuple[float, float]:
     held-out batch, for a tiny generator at its initial params."""
     cfg = dataclasses.replace(CFG, step_stats=step_stats, bn_momentum=0.5)
     G = train.generator(cfg)
-    st = train.init_state(jax.random.key(0), cfg)
+    st = _initial_state(step_stats)  # the momentum moves statistics; the init is the same
     v = {"params": st.g_params, "batch_stats": st.g_stats}
     m, q, z = _problems(jax.random.key(1), 64)
     stats = jax.jit(_settle, static_argnums=(0, 5))(G, v, q, m, z, 40)
@@ -110,7 +121,7 @@ def test_per_step_gru_rows_and_inference_past_T():
     does; running more steps than T keeps the first T outputs and reuses the last row."""
     cfg = dataclasses.replace(CFG, step_gru=True)
     st = train.init_state(jax.random.key(0), cfg)
-    shared = train.init_state(jax.random.key(0), CFG)
+    shared = _initial_state(True)
     p, p0 = st.g_params["step"], shared.g_params["step"]
     for name in ("gru1", "gru2"):
         k = p[name]["gates"]["kernel"]
@@ -143,7 +154,7 @@ def test_configs_saved_before_per_step_statistics_load_as_shared():
 def test_recomputed_statistics_make_eval_mode_train_mode_on_their_batch():
     """recompute_stats on one batch: eval mode then normalises every step exactly as train
     mode does on that batch. Shared statistics are refused by name."""
-    st = train.init_state(jax.random.key(0), CFG)
+    st = _initial_state(True)
     m, q, _ = _problems(jax.random.key(1), 16)
     b = dict(map=m, state=q, heuristic=jnp.zeros_like(m))
     new = train.recompute_stats(st, jax.tree.map(lambda x: x[None], b), jax.random.key(2))
@@ -156,6 +167,6 @@ def test_recomputed_statistics_make_eval_mode_train_mode_on_their_batch():
     assert float(jnp.abs(h_tr - h_ev).max()) < 1e-4
     h_old, _ = G.apply({"params": st.g_params, "batch_stats": st.g_stats}, q, m, z, train=False)
     assert float(jnp.abs(h_tr - h_old).max()) > 1e-2  # the initial statistics were not it
-    shared = train.init_state(jax.random.key(0), dataclasses.replace(CFG, step_stats=False))
+    shared = _initial_state(False)
     with pytest.raises(ValueError, match="step_stats=False"):
         train.recompute_stats(shared, jax.tree.map(lambda x: x[None], b), jax.random.key(2))

@@ -87,7 +87,7 @@ def test_readme_results_table_is_eval_json():
 
 
 @pytest.mark.slow
-def test_gpu_check_runs_in_its_reduced_mode(tmp_path):
+def test_gpu_check_runs_in_its_reduced_mode(tmp_path, monkeypatch):
     """experiments/gpu_check.py --reduced on this CPU: every part runs and is written."""
     import importlib.util
 
@@ -95,12 +95,15 @@ def test_gpu_check_runs_in_its_reduced_mode(tmp_path):
                                                   ROOT / "experiments" / "gpu_check.py")
     gc = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gc)
+    # the README's three-member sweep: the suite compiles that sweep once (tests/test_readme.py)
+    monkeypatch.setitem(gc.REDUCED, "sweep_k", 3)
     r = gc.main(["--reduced", "--out", str(tmp_path)])
     (f,) = tmp_path.glob("*.json")
     assert json.loads(f.read_text())["wall_s"] == pytest.approx(r["wall_s"])  # the last write
     r = json.loads(f.read_text())
     assert set(r["planner"]) == {"4"} and r["skipped"] == [] and r["reduced"]
     assert r["train"]["tiny"]["samples_per_s"] > 0 and r["training"]["finite"]
+    assert r["train"]["tiny"]["sweep_k"] == 3
     assert all(0 <= row[a]["solved"] <= 1 and row[a]["iterations_per_s"] > 0
                for row in r["planner"].values() for a in ("rrt_star", "hrrt_star"))
     assert f.with_suffix(".md").read_text().startswith("# Accelerator check: cpu")

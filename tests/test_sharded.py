@@ -1,11 +1,20 @@
-"""Planning sharded over (forced) host devices equals planning on one device."""
+"""Planning and training sharded over (forced) host devices, and training over two processes,
+equal planning and training on one device.
+
+Every check here runs in other interpreters: each test's is a background job
+(tests/conftest.py), run from the start of the session while the in-process tests go on."""
 
 import os
+import socket
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
+import numpy as np
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = textwrap.dedent("""
     import numpy as np, jax
@@ -29,18 +38,24 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def _on_four_devices(script: str) -> None:
+def _on_four_devices(ctx, script: str) -> None:
     """Run ``script`` in a fresh interpreter with 4 forced host devices; it must print OK."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
                JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                         text=True, timeout=600)
-    assert out.returncode == 0 and "OK" in out.stdout, out.stderr[-3000:]
+    p = ctx.popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE,
+                  stderr=subprocess.PIPE, text=True)
+    out, err = p.communicate(timeout=900)
+    assert p.returncode == 0 and "OK" in out, err[-3000:]
+
+
+def _planning(ctx):
+    _on_four_devices(ctx, SCRIPT)
 
 
 @pytest.mark.slow
-def test_sharded_planning_matches_one_device():
-    _on_four_devices(SCRIPT)
+@pytest.mark.background.with_args(_planning)
+def test_sharded_planning_matches_one_device(background):
+    background.result(_planning)
 
 
 # The equivalence checks run in float64. In float32 the data-parallel and the one-device step
@@ -149,49 +164,66 @@ TRAIN_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.slow
-def test_data_parallel_train_step_matches_one_device():
-    _on_four_devices(TRAIN_SCRIPT)
+def _training(ctx):
+    _on_four_devices(ctx, TRAIN_SCRIPT)
 
 
 @pytest.mark.slow
-def test_two_processes_with_jax_distributed_match_one_device(tmp_path):
-    """experiments/multihost_step.py as two processes (CPU, gloo) against one device here."""
-    import socket
-    from pathlib import Path
+@pytest.mark.background.with_args(_training)
+def test_data_parallel_train_step_matches_one_device(background):
+    background.result(_training)
 
-    import jax
-    import numpy as np
 
+# The two-process run's one-device reference (the same initial state, batch and two steps), in
+# an interpreter of its own so that it runs in the background too.
+ONE_DEVICE = textwrap.dedent("""
+    import sys
+    import numpy as np, jax
+    jax.config.update("jax_enable_x64", True)  # float64, as TRAIN_SCRIPT and for the same reason
+    sys.path.insert(0, sys.argv[1])
+    from multihost_step import HYPER, global_batch
     from rgm_jax import train
+    cfg = train.PRESETS["tiny"]
+    f64 = lambda t: train.astype(t, np.float64)
+    state = f64(train.init_state(jax.random.key(0), cfg, train.Hyper(**HYPER)))
+    batch = f64(global_batch(8, cfg.size))
+    for _ in range(2):
+        state, m = train.guarded_step_jit(state, batch)
+    np.savez(sys.argv[2], *[np.asarray(w) for w in jax.tree.leaves(state.g_params)],
+             g_loss=np.asarray(m["g_loss"]))
+""")
 
-    root = Path(__file__).resolve().parents[1]
+
+def _two_processes(ctx):
+    """experiments/multihost_step.py as two processes (CPU, gloo), then the same steps on one
+    device; ``(two-process npz, one-device npz)``."""
     with socket.socket() as s:
         s.bind(("localhost", 0))
         port = s.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="")
-    cmd = [sys.executable, str(root / "experiments" / "multihost_step.py"), "--coordinator",
-           f"localhost:{port}", "--processes", "2", "--float64", "--out", str(tmp_path / "p.npz")]
-    procs = [subprocess.Popen([*cmd, "--id", str(i)], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True) for i in range(2)]
+    cmd = [sys.executable, str(ROOT / "experiments" / "multihost_step.py"), "--coordinator",
+           f"localhost:{port}", "--processes", "2", "--float64", "--out", str(ctx.tmp / "p.npz")]
+    procs = [ctx.popen([*cmd, "--id", str(i)], env=env, stdout=subprocess.PIPE,
+                       stderr=subprocess.STDOUT, text=True) for i in range(2)]
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert all(p.returncode == 0 for p in procs), outs[0][-2000:] + outs[1][-2000:]
     assert all("2 devices (1 local)" in o for o in outs)
+    one = ctx.popen([sys.executable, "-c", ONE_DEVICE, str(ROOT / "experiments"),
+                     str(ctx.tmp / "one.npz")], env=env, stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE, text=True)
+    err = one.communicate(timeout=600)[1]
+    assert one.returncode == 0, err[-3000:]
+    return ctx.tmp / "p.npz", ctx.tmp / "one.npz"
 
-    sys.path.insert(0, str(root / "experiments"))
-    from multihost_step import HYPER, global_batch
 
-    cfg = train.PRESETS["tiny"]
-    with jax.enable_x64(True):  # float64, as TRAIN_SCRIPT and for the same reason
-        f64 = lambda t: train.astype(t, np.float64)  # noqa: E731
-        state = f64(train.init_state(jax.random.key(0), cfg, train.Hyper(**HYPER)))
-        batch = f64(global_batch(8, cfg.size))
-        for _ in range(2):
-            state, m = train.guarded_step_jit(state, batch)
-        want = [np.asarray(w) for w in jax.tree.leaves(state.g_params)]
-        g_loss = float(m["g_loss"])
-    got = np.load(tmp_path / "p.npz")
-    for i, w in enumerate(want):
-        assert got[f"arr_{i}"].dtype == np.float64
-        np.testing.assert_allclose(got[f"arr_{i}"], w, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(got["g_loss"], g_loss, rtol=1e-9)
+@pytest.mark.slow
+@pytest.mark.background.with_args(_two_processes)
+def test_two_processes_with_jax_distributed_match_one_device(background):
+    """experiments/multihost_step.py as two processes against one device."""
+    two, one = (np.load(f) for f in background.result(_two_processes))
+    n = len(one.files) - 1  # G's parameters, then the loss
+    assert n > 0 and len(two.files) == n + 1
+    for i in range(n):
+        assert two[f"arr_{i}"].dtype == np.float64
+        np.testing.assert_allclose(two[f"arr_{i}"], one[f"arr_{i}"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(two["g_loss"], one["g_loss"], rtol=1e-9)

@@ -73,16 +73,20 @@ def test_sweep_member_matches_single_run(batch):
         train.Hyper(lr_g=5e-4, lr_d2=1e-4, b1=0.9, pixel_weight=0.5),
     ]
     key = jax.random.key(7)
+    # initialised in float32, as every run is, then cast: the float32 init is compiled once for
+    # the suite, an init traced with x64 on would be another program
+    sweep0 = train.init_sweep(key, CFG, train.Hyper.stack(hypers))
+    singles = [train.init_state(k, CFG, hp)
+               for k, hp in zip(jax.random.split(key, 3), hypers, strict=True)]
     with jax.enable_x64(True):
         f64 = lambda t: train.astype(t, np.float64)  # noqa: E731
         b64 = f64(batch)
-        sweep = f64(train.init_sweep(key, CFG, train.Hyper.stack(hypers)))
+        sweep = f64(sweep0)
         for _ in range(2):
             sweep, sm = train.sweep_step(sweep, b64)
         assert sm["g_loss"].shape == (3,) and sm["g_loss"].dtype == jnp.float64
-        keys = jax.random.split(key, 3)
-        for k, hp in enumerate(hypers):
-            st = f64(train.init_state(keys[k], CFG, hp))
+        for k, st in enumerate(singles):
+            st = f64(st)
             for _ in range(2):
                 st, m = train.guarded_step_jit(st, b64)
             member = jax.tree.map(lambda x, k=k: x[k], sweep)

@@ -134,22 +134,24 @@ def test_cli_settings_reach_the_right_config():
 
 
 def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
+    # 2 problems of 32 x 32, 2 seeds, 300 iterations: the planner programs of the next test's
+    # 32 x 32 maps, compiled once for both
     out = tmp_path / "eval"
     assert main(["eval", "--checkpoint", str(full_run[0]), "--data", str(dataset), "--out",
-                 str(out), "--per-family", "3", "--seeds", "2", "--iterations", "300",
+                 str(out), "--per-family", "2", "--seeds", "2", "--iterations", "300",
                  "--no-progress"]) == 0
     summ = json.loads((out / "eval.json").read_text())
     fam = summ["families"]["bugtrap"]
-    assert fam["problems"] == 3 and fam["group"] == "seen" and set(summ["groups"]) == {"seen"}
+    assert fam["problems"] == 2 and fam["group"] == "seen" and set(summ["groups"]) == {"seen"}
     assert set(fam["methods"]) == {"rrt_star", "hrrt_star", "hrrt_star_oracle",
                                    "informed_rrt_star", "hrrt_star_informed"}
     assert fam["oracle_heuristic"]["iou"] == 1.0  # the oracle is the ground truth itself
     assert 0 <= fam["heuristic"]["safe"] <= 1
-    assert summ["groups"]["seen"]["first_solution_speedup"]["problems"] <= 3
+    assert summ["groups"]["seen"]["first_solution_speedup"]["problems"] <= 2
     oc = summ["groups"]["seen"]["ompl_check"]  # OMPL ran the first problems of each family
-    assert oc["problems"] == 3 * len(summ["families"]) and oc["runs"] == 2 * oc["problems"]
+    assert oc["problems"] == 2 * len(summ["families"]) and oc["runs"] == 2 * oc["problems"]
     assert 0 <= oc["ompl_success"] <= 1 and "oracle_gain_ratio" in fam
-    assert "| bugtrap | 3 |" in (out / "eval.md").read_text()
+    assert "| bugtrap | 2 |" in (out / "eval.md").read_text()
     assert (out / "eval_speedups.png").read_bytes()[:4] == b"\x89PNG"
 
 

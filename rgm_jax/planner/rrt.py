@@ -19,8 +19,7 @@ from rgm_jax.geometry import point_free, segment_free, segments_free
 from rgm_jax.planner import index, sampling
 from rgm_jax.planner.config import PlannerConfig
 from rgm_jax.planner.rowwise import rowwise
-from rgm_jax.planner.tree import (Tree, empty_tree, extract_path, on_used, path_costs,
-                                  relax_subtrees)
+from rgm_jax.planner.tree import Tree, empty_tree, extract_path, on_used, path_costs, relax_subtrees
 
 INF = jnp.float32(jnp.inf)
 REWIRE_EPS = 1e-6  # a rewire must gain more than this, so float ties can never close a cycle
