@@ -112,6 +112,20 @@ def _compile_and_time(fn, state, batch, steps: int) -> dict:
     )
 
 
+def _time_calls(fn, state, batch, steps: int) -> dict:
+    """A function that is not one compiled program (``sweep_step``'s member strategy): its
+    first call (compiles) and the median of ``steps`` more, the state threaded on."""
+    import jax
+
+    ts = []
+    for _ in range(steps + 1):
+        t = time.perf_counter()
+        state, m = fn(state, batch)
+        jax.block_until_ready((state, m))
+        ts.append(time.perf_counter() - t)
+    return dict(warmup_step_s=ts[0], step_s=float(np.median(ts[1:])))
+
+
 def bench_one(name: str, a) -> dict:
     """The child process's work on one preset: the single step, then (unless skipped) the
     K-member sweep against K sequential single steps."""
@@ -155,14 +169,20 @@ def bench_one(name: str, a) -> dict:
         r["sweep"] = dict(k=K, status=why)
     else:
         hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
-        sw = _compile_and_time(
-            train.sweep_step, train.init_sweep(jax.random.key(1), cfg, hypers), batch, a.steps
-        )
-        rate, seq = K * B / sw["step_s"], K * B / (K * step_s)
-        r["sweep"] = dict(k=K, status="ok", strategy="vmap",
-                          lr_g=[float(x) for x in hypers.lr_g], **sw)
+        init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
+        seq = K * B / (K * step_s)
+        vm = _compile_and_time(train.sweep_step_vmap, init(), batch, a.steps)
+        mb = _time_calls(lambda s, b: train.sweep_step(s, b, "members"), init(), batch, a.steps)
+        by = {"vmap": vm, "members": mb}
+        default = train.sweep_strategy()
+        r["sweep"] = dict(k=K, status="ok", strategy=default, lr_g=[float(x) for x in hypers.lr_g],
+                          **by[default])
         r["sweep"].update(
-            samples_per_s=rate, sequential_samples_per_s=seq, sweep_over_sequential=rate / seq
+            samples_per_s=K * B / by[default]["step_s"], sequential_samples_per_s=seq,
+            sweep_over_sequential=K * B / by[default]["step_s"] / seq,
+            strategies={n: dict(step_s=v["step_s"], samples_per_s=K * B / v["step_s"],
+                                over_sequential=K * B / v["step_s"] / seq)
+                        for n, v in by.items()},
         )
     r["peak_rss_mb"] = _peak_rss_mb()
     r["memory_stats"] = _memory_stats(dev)
@@ -202,6 +222,12 @@ def write_md(path: Path, d: dict) -> None:
             f"| {_f(r['achieved_over_matmul'], '{:.1%}')} | {sw['k']} "
             f"| {sweep or 'n/a | ' + sw['status']} |"
         )
+    strat = [f"{r['preset']}: " + ", ".join(f"{n} {v['over_sequential']:.2f}x"
+                                           for n, v in r["sweep"]["strategies"].items())
+             for r in rows if "strategies" in r["sweep"]]
+    if strat:
+        lines.append("\nSweep strategies, K members' samples/s over K sequential steps' "
+                     "(`train.sweep_strategy` picks the default by backend): " + "; ".join(strat))
     lines += [f"\n{n}: {r['error']}" for n, r in d["presets"].items() if "error" in r]
     path.write_text("\n".join(lines) + "\n")
 

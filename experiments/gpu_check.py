@@ -80,14 +80,19 @@ def train_part(p: dict) -> dict:
                                             p["steps"])
         K = p["sweep_k"]
         hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
-        sw = bench_model._compile_and_time(train.sweep_step,
-                                           train.init_sweep(jax.random.key(1), cfg, hypers),
-                                           batch, p["steps"])
+        init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731,B023
+        by = {"vmap": bench_model._compile_and_time(train.sweep_step_vmap, init(), batch,
+                                                    p["steps"]),
+              "members": bench_model._time_calls(
+                  lambda s, b: train.sweep_step(s, b, "members"), init(), batch, p["steps"])}
+        sw = by[train.sweep_strategy()]
         out[name] = dict(batch=p["batch"], step_s=one["step_s"], compile_s=one["compile"]
                          ["total_s"], samples_per_s=p["batch"] / one["step_s"],
                          flops_per_step=one["flops_per_step"], sweep_k=K,
-                         sweep_step_s=sw["step_s"],
-                         sweep_over_sequential=K * one["step_s"] / sw["step_s"])
+                         sweep_strategy=train.sweep_strategy(), sweep_step_s=sw["step_s"],
+                         sweep_over_sequential=K * one["step_s"] / sw["step_s"],
+                         sweep_over_sequential_by_strategy={
+                             n: K * one["step_s"] / v["step_s"] for n, v in by.items()})
     return out
 
 

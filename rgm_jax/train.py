@@ -6,7 +6,7 @@
   (learning rates of G, D1, D2; Adam's b1/b2; the real-label target of one-sided label
   smoothing; the weight-clipping bound; the adversarial and pixel loss weights). A stacked
   ``Hyper`` (``Hyper.stack``) with a stacked ``TrainState`` is a sweep: ``sweep_step`` steps
-  every member in one compiled call, ``jax.jit(jax.vmap(train_step, in_axes=(0, None)))``.
+  every member, vmapped on an accelerator and member by member on a CPU (``sweep_strategy``).
   Learning rates are applied as ``-lr * scale_by_adam(grads)`` with the lr (and b1, b2) read from
   ``state.hyper`` inside the step, so they can be vmapped; the Adam moments in the opt states
   do not depend on them.
@@ -427,9 +427,51 @@ train_step_jit = jax.jit(train_step, donate_argnums=0)
 guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
 
 
-# One member after another inside one program (``lax.map`` over the members) was tried on
-# this CPU and measured slower than this vmap (docs/model.md), so the sweep vmaps.
-sweep_step = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
+# A sweep's members stepped together, as one vmapped program.
+sweep_step_vmap = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
+
+
+@functools.partial(jax.jit, donate_argnums=0)
+def member_step(state: TrainState, k: jax.Array, batch: dict) -> tuple[TrainState, dict]:
+    """``train_step`` on member ``k`` of a stacked sweep state, written back in place (the
+    state is donated; ``k`` is traced, so one compilation serves every member)."""
+    one = jax.tree.map(lambda x: jax.lax.dynamic_index_in_dim(x, k, keepdims=False), state)
+    new, m = train_step(one, batch)
+    state = jax.tree.map(lambda x, v: jax.lax.dynamic_update_index_in_dim(x, v, k, 0), state, new)
+    return state, m
+
+
+SWEEP_STRATEGIES = ("vmap", "members")
+
+
+def sweep_strategy(backend: str | None = None) -> str:
+    """The faster way to step a sweep on ``backend`` (default: JAX's default backend).
+
+    On a CPU the vmapped program runs at a fraction of K separate steps, and one member after
+    another inside one program (``lax.map``, or the members unrolled) is slower still, while K
+    calls of ``member_step`` are K single steps (experiments/results/model_bench.md). On an
+    accelerator one small model leaves the chip idle, which is what the vmap is for."""
+    return "members" if (backend or jax.default_backend()) == "cpu" else "vmap"
+
+
+def sweep_step(state: TrainState, batch: dict, strategy: str | None = None
+               ) -> tuple[TrainState, dict]:
+    """One ``train_step`` for every member of a stacked sweep state (``init_sweep``) on the
+    same batch; metrics with a leading ``[K]`` axis. The state is donated. ``strategy``:
+    ``"vmap"`` (one vmapped program) or ``"members"`` (``member_step`` for k = 0 .. K-1);
+    None picks ``sweep_strategy()``. Both give every member's ``train_step`` (tested)."""
+    strategy = strategy or sweep_strategy()
+    if strategy == "vmap":
+        return sweep_step_vmap(state, batch)
+    if strategy != "members":
+        raise ValueError(f"sweep_step: strategy={strategy!r}; expected one of "
+                         f"{SWEEP_STRATEGIES} or None")
+    K = int(jax.tree.leaves(state.g_params)[0].shape[0])
+    ms = []
+    for k in range(K):
+        state, m = member_step(state, jnp.int32(k), batch)
+        ms.append(m)
+    return state, jax.tree.map(lambda *x: jnp.stack(x), *ms)
 
 
 @jax.jit

@@ -75,31 +75,39 @@ def test_sweep_member_matches_single_run(batch):
     key = jax.random.key(7)
     # initialised in float32, as every run is, then cast: the float32 init is compiled once for
     # the suite, an init traced with x64 on would be another program
-    sweep0 = train.init_sweep(key, CFG, train.Hyper.stack(hypers))
+    sweep0 = lambda: train.init_sweep(key, CFG, train.Hyper.stack(hypers))  # noqa: E731
     singles = [train.init_state(k, CFG, hp)
                for k, hp in zip(jax.random.split(key, 3), hypers, strict=True)]
     with jax.enable_x64(True):
         f64 = lambda t: train.astype(t, np.float64)  # noqa: E731
         b64 = f64(batch)
-        sweep = f64(sweep0)
-        for _ in range(2):
-            sweep, sm = train.sweep_step(sweep, b64)
-        assert sm["g_loss"].shape == (3,) and sm["g_loss"].dtype == jnp.float64
-        for k, st in enumerate(singles):
+        want = []
+        for st in singles:
             st = f64(st)
             for _ in range(2):
                 st, m = train.guarded_step_jit(st, b64)
-            member = jax.tree.map(lambda x, k=k: x[k], sweep)
-            for a, b in zip(
-                jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats, st.g_opt)),
-                jax.tree.leaves(
-                    (member.g_params, member.d1_params, member.d2_params, member.g_stats,
-                     member.g_opt)),
-                strict=True,
-            ):
-                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
-            for name in train.GUARDED:
-                np.testing.assert_allclose(m[name], sm[name][k], rtol=1e-9, err_msg=name)
+            want.append((st, m))
+        for strategy in train.SWEEP_STRATEGIES:  # the same members either way
+            sweep = f64(sweep0())  # afresh: its integer leaves are not cast, so were donated
+            for _ in range(2):
+                sweep, sm = train.sweep_step(sweep, b64, strategy)
+            assert sm["g_loss"].shape == (3,) and sm["g_loss"].dtype == jnp.float64
+            for k, (st, m) in enumerate(want):
+                member = jax.tree.map(lambda x, k=k: x[k], sweep)
+                for a, b in zip(
+                    jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats,
+                                     st.g_opt, st.step)),
+                    jax.tree.leaves((member.g_params, member.d1_params, member.d2_params,
+                                     member.g_stats, member.g_opt, member.step)),
+                    strict=True,
+                ):
+                    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=strategy)
+                for name in train.GUARDED:
+                    np.testing.assert_allclose(m[name], sm[name][k], rtol=1e-9,
+                                               err_msg=f"{strategy}: {name}")
+    with pytest.raises(ValueError, match="strategy='loop'"):
+        train.sweep_step(sweep0(), batch, "loop")
+    assert train.sweep_strategy("cpu") == "members" and train.sweep_strategy("gpu") == "vmap"
 
 
 def test_an_explicit_key_drives_the_noise(batch):
