@@ -8,7 +8,9 @@ RSS (``ru_maxrss`` is monotone) and device memory are its own. Per preset: G/D1/
 XLA's cost analysis of the compiled ``train_step_jit``; lower + compile time; the median step
 time after one warm-up; the FLOP rate against a float32 2048^2 ``jnp.dot`` in the same process;
 a K-member ``sweep_step`` (K ``lr_g`` values) against K sequential steps (skipped for
-``--no-sweep-for`` and when one step takes over ``--sweep-max-step-s``). Synthetic batch.
+``--no-sweep-for`` and when one step takes over ``--sweep-max-step-s``); and, when torch is
+installed (``--torch``), the PyTorch peer's step in a process of its own, as
+``speedup_vs_torch`` = JAX samples/s over PyTorch's. Synthetic batch.
 Writes ``model_bench.json`` and ``.md`` (``--quick``: to a temp folder unless ``--out``).
 """
 
@@ -126,6 +128,21 @@ def _time_calls(fn, state, batch, steps: int) -> dict:
     return dict(warmup_step_s=ts[0], step_s=float(np.median(ts[1:])))
 
 
+def time_sweep_strategies(cfg, batch, K: int, steps: int):
+    """A K-member sweep (learning rates ``1e-4 * 2**k``) stepped by each strategy of
+    ``train.sweep_step``, each from a fresh stacked state: (the stacked hypers, strategy ->
+    ``_compile_and_time``'s or ``_time_calls``' dict)."""
+    import jax
+
+    from rgm_jax import train
+
+    hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
+    init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
+    members = lambda s, b: train.sweep_step(s, b, "members")  # noqa: E731
+    return hypers, {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps),
+                    "members": _time_calls(members, init(), batch, steps)}
+
+
 def bench_one(name: str, a) -> dict:
     """The child process's work on one preset: the single step, then (unless skipped) the
     K-member sweep against K sequential single steps."""
@@ -139,7 +156,9 @@ def bench_one(name: str, a) -> dict:
     rss0 = _peak_rss_mb()
     cfg = train.PRESETS[name]
     batch = {k: jnp.asarray(v) for k, v in _synthetic_batch(B, cfg.size).items()}
-    state = train.init_state(jax.random.key(0), cfg)
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(train.init_state(jax.random.key(0), cfg))
+    init_s = time.perf_counter() - t0  # compile (unoptimised, train._init_state_jit) and run
     params = {n: train.param_count(getattr(state, f"{n}_params")) for n in ("g", "d1", "d2")}
     r = _compile_and_time(train.train_step_jit, state, batch, a.steps)  # donates state
     step_s = r["step_s"]
@@ -149,6 +168,7 @@ def bench_one(name: str, a) -> dict:
         config=cfg.to_json(),
         batch=B,
         params=dict(params, total=sum(params.values())),
+        init_s=init_s,
         **r,
         samples_per_s=B / step_s,
         achieved_flops_per_s=rate,
@@ -168,12 +188,8 @@ def bench_one(name: str, a) -> dict:
     if why:
         r["sweep"] = dict(k=K, status=why)
     else:
-        hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
-        init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
         seq = K * B / (K * step_s)
-        vm = _compile_and_time(train.sweep_step_vmap, init(), batch, a.steps)
-        mb = _time_calls(lambda s, b: train.sweep_step(s, b, "members"), init(), batch, a.steps)
-        by = {"vmap": vm, "members": mb}
+        hypers, by = time_sweep_strategies(cfg, batch, K, a.steps)
         default = train.sweep_strategy()
         r["sweep"] = dict(k=K, status="ok", strategy=default, lr_g=[float(x) for x in hypers.lr_g],
                           **by[default])
@@ -188,6 +204,35 @@ def bench_one(name: str, a) -> dict:
     r["memory_stats"] = _memory_stats(dev)
     r["machine"] = machine.describe()
     return r
+
+
+def bench_torch(name: str, a) -> dict:
+    """The PyTorch peer's step on the same preset and batch (``experiments/torch_peer.py``),
+    in a child process of its own, so the two frameworks never share a thread pool."""
+    import torch
+    import torch_peer
+
+    from rgm_jax import train
+
+    cfg = train.PRESETS[name]
+    ts = torch_peer.time_step(cfg, train.Hyper(), a.batch, a.steps, warmup=1)
+    step_s = float(np.median(ts))
+    return dict(torch=torch.__version__, threads=torch.get_num_threads(),
+                params=torch_peer.param_counts(cfg), step_s=step_s, step_times_s=ts,
+                samples_per_s=a.batch / step_s, peak_rss_mb=_peak_rss_mb())
+
+
+def _child(argv: list[str], flag: str, preset: str) -> dict:
+    cmd = [sys.executable, __file__, *argv, flag, preset]
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)  # stderr passes through
+    got = [x[len(MARK) :] for x in proc.stdout.splitlines() if x.startswith(MARK)]
+    return json.loads(got[-1]) if got else dict(error=f"child exit {proc.returncode}")
+
+
+def _torch_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("torch") is not None
 
 
 def _f(v, fmt="{:.3g}", scale=1.0) -> str:
@@ -225,6 +270,19 @@ def write_md(path: Path, d: dict) -> None:
     strat = [f"{r['preset']}: " + ", ".join(f"{n} {v['over_sequential']:.2f}x"
                                            for n, v in r["sweep"]["strategies"].items())
              for r in rows if "strategies" in r["sweep"]]
+    peer = [r for r in rows if "speedup_vs_torch" in r]
+    if peer:
+        lines += ["\nThe PyTorch peer (`experiments/torch_peer.py`: the same networks, losses and "
+                  "optimizer steps; same batch, median of the same number of steps after a "
+                  "warm-up, a process of its own):\n",
+                  "| preset | torch | threads | params G / D1 / D2 equal | step s | samples/s "
+                  "| JAX / torch samples/s |", "|---|---|---:|---|---:|---:|---:|"]
+        for r in peer:
+            t = r["torch"]
+            same = all(t["params"][n] == r["params"][n] for n in ("g", "d1", "d2"))
+            lines.append(f"| {r['preset']} | {t['torch']} | {t['threads']} | "
+                         f"{'yes' if same else 'NO: ' + str(t['params'])} | {t['step_s']:.3g} "
+                         f"| {t['samples_per_s']:.3g} | {r['speedup_vs_torch']:.2f}x |")
     if strat:
         lines.append("\nSweep strategies, K members' samples/s over K sequential steps' "
                      "(`train.sweep_strategy` picks the default by backend): " + "; ".join(strat))
@@ -243,7 +301,11 @@ def main(argv=None) -> None:
     ap.add_argument("--sweep-max-step-s", type=float, default=20.0)
     ap.add_argument("--quick", action="store_true", help="smoke run: tiny, batch 2, 2 steps")
     ap.add_argument("--out", type=Path, help="default experiments/results (quick: a temp dir)")
+    ap.add_argument("--torch", choices=("auto", "yes", "no"), default="auto",
+                    help="time the PyTorch peer too (auto: when torch is installed; "
+                         "pip install -e '.[bench-torch]')")
     ap.add_argument("--one", metavar="PRESET", help=argparse.SUPPRESS)  # the child process
+    ap.add_argument("--one-torch", metavar="PRESET", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     q = a.quick
     a.batch, a.steps = a.batch or (2 if q else 8), a.steps or (2 if q else 5)
@@ -251,6 +313,10 @@ def main(argv=None) -> None:
     if a.one:
         print(MARK + json.dumps(bench_one(a.one, a)), flush=True)
         return
+    if a.one_torch:
+        print(MARK + json.dumps(bench_torch(a.one_torch, a)), flush=True)
+        return
+    torch = a.torch == "yes" or (a.torch == "auto" and _torch_available())
     from rgm_jax.io_utils import write_json_atomic
 
     presets = (a.presets or ("tiny" if q else "tiny,small,paper")).split(",")
@@ -258,10 +324,12 @@ def main(argv=None) -> None:
     t0, load0, res = time.perf_counter(), os.getloadavg(), {}
     for p in presets:  # a fresh process each: its own peak RSS and device memory
         print(f"[bench_model] {p} ...", file=sys.stderr, flush=True)
-        cmd = [sys.executable, __file__, *argv, "--one", p]
-        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)  # stderr passes through
-        got = [x[len(MARK) :] for x in proc.stdout.splitlines() if x.startswith(MARK)]
-        res[p] = json.loads(got[-1]) if got else dict(error=f"child exit {proc.returncode}")
+        res[p] = _child(argv, "--one", p)
+        if torch and "error" not in res[p]:
+            print(f"[bench_model] {p}, PyTorch peer ...", file=sys.stderr, flush=True)
+            t = res[p]["torch"] = _child(argv, "--one-torch", p)
+            if "error" not in t:
+                res[p]["speedup_vs_torch"] = res[p]["samples_per_s"] / t["samples_per_s"]
     d = dict(date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"))
     d.update({k: getattr(a, k) for k in ("batch", "steps", "sweep_k", "quick")})
     # the load average before the first preset: other work on the machine skews the timings

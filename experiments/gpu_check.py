@@ -79,12 +79,7 @@ def train_part(p: dict) -> dict:
                                             train.init_state(jax.random.key(0), cfg), batch,
                                             p["steps"])
         K = p["sweep_k"]
-        hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
-        init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731,B023
-        by = {"vmap": bench_model._compile_and_time(train.sweep_step_vmap, init(), batch,
-                                                    p["steps"]),
-              "members": bench_model._time_calls(
-                  lambda s, b: train.sweep_step(s, b, "members"), init(), batch, p["steps"])}
+        _, by = bench_model.time_sweep_strategies(cfg, batch, K, p["steps"])
         sw = by[train.sweep_strategy()]
         out[name] = dict(batch=p["batch"], step_s=one["step_s"], compile_s=one["compile"]
                          ["total_s"], samples_per_s=p["batch"] / one["step_s"],

@@ -82,7 +82,13 @@ SECTIONS = [
      "RRT*'s success at a first path and at 5 % of the optimum against the budget, on the "
      "validation split of the `small` dataset (corridor build): the evaluation's budget is "
      "the smallest at which every family but mazes reaches 5 % in at least 90 % of runs."),
-    ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [], ""),
+    ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [],
+     "With the PyTorch peer (`experiments/torch_peer.py`) where torch is installed."),
+    ("The train step's XLA options, side by side", "python experiments/xla_flags.py",
+     "xla_flags.md", [], "The step as `train.py` compiles it against XLA's defaults."),
+    ("Where the train step's time goes", "python experiments/profile_step.py",
+     "profile_step.md", [], "Every XLA:CPU thunk of the profiled steps, matched to the HLO "
+     "instruction and the layer it came from (docs/model.md)."),
     ("Data-parallel scaling (CPU simulation) and the paper preset per device",
      "python experiments/bench_devices.py", "devices.md", [], ""),
     ("float32 against float64: why the equivalence tests run in float64",

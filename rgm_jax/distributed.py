@@ -61,7 +61,8 @@ def sharded_step(mesh):
 
     rep, dat = shardings(mesh)
     return jax.jit(train.guarded_train_step, in_shardings=(rep, dat),
-                   out_shardings=(rep, rep), donate_argnums=0)
+                   out_shardings=(rep, rep), donate_argnums=0,
+                   compiler_options=train.step_compiler_options())
 
 
 def put(state, batch, mesh):

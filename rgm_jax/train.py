@@ -213,11 +213,21 @@ def param_count(tree) -> int:
 
 def init_state(key: jax.Array, config: ModelConfig, hyper: Hyper | None = None) -> TrainState:
     """Fresh params, statistics and optimizer states for ``config``; ``key`` seeds all of it.
-    Jitted (``config`` static): an eager Flax init dispatches op by op, far slower."""
-    return _init_state_jit(key, config, (hyper or Hyper()).as_arrays())
+    Jitted (``config`` static): an eager Flax init dispatches op by op, far slower. Called
+    inside another trace (``jax.eval_shape``, an outer ``jit``) it is traced into that
+    program, whose compiler options apply."""
+    hyper = (hyper or Hyper()).as_arrays()
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((key, hyper))):
+        return _init_state(key, config, hyper)
+    return _init_state_jit(key, config, hyper)
 
 
-@functools.partial(jax.jit, static_argnums=1)
+# Compiled without LLVM's optimisations: the program runs once, and it is mostly the random
+# draws of every parameter, kernels the optimiser spends far longer on than they take to run
+# (docs/model.md, "Initialisation"). The values are those of an optimised compile up to the
+# rounding of the truncated-normal draws (a few ulp in some kernels).
+@functools.partial(jax.jit, static_argnums=1,
+                   compiler_options={"xla_backend_optimization_level": 0})
 def _init_state_jit(key, config, hyper):
     return _init_state(key, config, hyper)
 
@@ -306,12 +316,11 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
     fake = jax.lax.stop_gradient(h).reshape((T * B, s, s, 1))
     x_all = jnp.concatenate([real, fake], axis=0)
 
-    def d_loss(dp, stats, cond):
-        c_all = jnp.tile(cond, (T + 1, 1, 1, 1))
+    def d_loss(dp, stats, cond):  # cond [B]: every group's (models/discriminator.py)
         lg, upd = D.apply(
             {"params": dp, "batch_stats": stats},
             x_all,
-            c_all,
+            cond,
             groups=T + 1,
             train=True,
             mutable=["batch_stats"],
@@ -336,7 +345,7 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
             lg, _ = D.apply(
                 {"params": dp, "batch_stats": stats},
                 hf,
-                jnp.tile(cond, (T, 1, 1, 1)),
+                cond,
                 groups=T,
                 train=True,
                 mutable=["batch_stats"],
@@ -423,15 +432,29 @@ def guarded_train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict
     return new, {**m, "finite": finite}
 
 
-train_step_jit = jax.jit(train_step, donate_argnums=0)
-guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0)
+# XLA options for every compiled training step. XLA:CPU's YNNPACK fusions off: its own
+# convolution and loop kernels ran the step faster on the 2-core CPU, and float32 sums in
+# them round differently (docs/model.md, "XLA options"; experiments/xla_flags.py). An
+# ``xla_cpu_*`` option is read by the CPU compiler alone.
+STEP_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+def step_compiler_options() -> dict:
+    """A copy of ``STEP_COMPILER_OPTIONS``, for a step compiled elsewhere (``distributed``)."""
+    return dict(STEP_COMPILER_OPTIONS)
+
+
+train_step_jit = jax.jit(train_step, donate_argnums=0, compiler_options=STEP_COMPILER_OPTIONS)
+guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0,
+                           compiler_options=STEP_COMPILER_OPTIONS)
 
 
 # A sweep's members stepped together, as one vmapped program.
-sweep_step_vmap = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0)
+sweep_step_vmap = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0,
+                          compiler_options=STEP_COMPILER_OPTIONS)
 
 
-@functools.partial(jax.jit, donate_argnums=0)
+@functools.partial(jax.jit, donate_argnums=0, compiler_options=STEP_COMPILER_OPTIONS)
 def member_step(state: TrainState, k: jax.Array, batch: dict) -> tuple[TrainState, dict]:
     """``train_step`` on member ``k`` of a stacked sweep state, written back in place (the
     state is donated; ``k`` is traced, so one compilation serves every member)."""

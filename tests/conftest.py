@@ -103,6 +103,27 @@ sys.exit(0 if p.wait() == -signal.SIGKILL else "it ended before the kill")
 """
 
 
+# Runs code blocks in order in one namespace, in a directory, as a notebook or the README
+# would be run, with the suite's strictness (rank promotion raises, no display); exits with
+# the failing block's name and traceback. argv: a JSON file {"cwd": ..., "blocks": [[name,
+# source], ...]}.
+RUN_BLOCKS = """
+import json, os, sys, traceback
+spec = json.load(open(sys.argv[1]))
+os.chdir(spec["cwd"])
+import matplotlib
+matplotlib.use("Agg")
+import jax
+jax.config.update("jax_numpy_rank_promotion", "raise")
+scope = {"__name__": "__notebook__"}
+for name, src in spec["blocks"]:
+    try:
+        exec(compile(src, name, "exec"), scope)
+    except BaseException:
+        sys.exit(f"{name} failed:\\n" + traceback.format_exc()[-4000:])
+"""
+
+
 class Background:
     """Work that is other processes, started when the session starts and run one job after
     another in a thread, so that it overlaps the tests before the one that needs it.
@@ -111,10 +132,10 @@ class Background:
     callable, a mark decorates it) and gets what ``job(ctx)`` returned, or what it raised,
     from ``background.result(job)``. ``ctx`` has ``tmp`` (a fresh directory), ``popen``
     (``subprocess.Popen`` whose process, and what it starts, is killed if the session ends
-    first), ``kill_when`` and ``fake_dataset``. A job only starts and watches subprocesses:
-    JAX work in this process would land in the middle of another test (and in what the tests
-    that count compilations count). Under pytest-xdist, or for a test not collected at the
-    start, the job starts when its test asks for it."""
+    first), ``kill_when``, ``run_blocks`` and ``fake_dataset``. A job only starts and watches
+    subprocesses: JAX work in this process would land in the middle of another test (and in
+    what the tests that count compilations count). Under pytest-xdist, or for a test not
+    collected at the start, the job starts when its test asks for it."""
 
     def __init__(self):
         self._pool = None
@@ -132,6 +153,7 @@ class Background:
             tmp = self._root / job.__name__
             tmp.mkdir()
             ctx = types.SimpleNamespace(tmp=tmp, popen=self._popen, kill_when=self._kill_when,
+                                        run_blocks=self._run_blocks,
                                         fake_dataset=write_fake_dataset)
             self._futures[job] = self._pool.submit(job, ctx)
         return self._futures[job]
@@ -156,6 +178,17 @@ class Background:
         err = p.communicate(timeout=900)[1]
         return "" if p.returncode == 0 else err.strip()[-2000:] or f"exit {p.returncode}"
 
+    def _run_blocks(self, blocks, cwd, tmp) -> str:
+        """Run ``[(name, source), ...]`` in order in one namespace in a child process whose
+        working directory is ``cwd`` (``RUN_BLOCKS``); "" when every block ran, else the
+        failing block's name and traceback."""
+        spec = Path(tmp) / "blocks.json"
+        spec.write_text(json.dumps(dict(cwd=str(cwd), blocks=[list(b) for b in blocks])))
+        p = self._popen([sys.executable, "-c", RUN_BLOCKS, str(spec)], stdout=subprocess.DEVNULL,
+                        stderr=subprocess.PIPE, text=True)
+        err = p.communicate(timeout=1200)[1]
+        return "" if p.returncode == 0 else err.strip()[-5000:] or f"exit {p.returncode}"
+
     def close(self):
         with self._lock:
             self._closed = True
@@ -173,6 +206,13 @@ BACKGROUND = Background()
 def pytest_configure(config):
     config.addinivalue_line("markers", "background(job): the test's work runs as a background "
                             "job from the start of the session (tests/conftest.py)")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Tests that wait on a background job run after the others (in their own order), so
+    this process works through the in-process tests while the jobs run, instead of waiting
+    on a job early in the file order."""
+    items.sort(key=lambda item: item.get_closest_marker("background") is not None)
 
 
 def pytest_collection_finish(session):

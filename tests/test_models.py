@@ -134,6 +134,33 @@ def test_stacked_call_equals_separate_calls(disc, inputs):
     assert _max_diff(upd["batch_stats"], v["batch_stats"]) > 0
 
 
+def test_a_shared_condition_is_the_tiled_condition(disc, inputs):
+    """One group's conditions (the branch run once, repeated) give the logits, the statistics
+    update and the gradients (params and h) of the same conditions tiled over the groups."""
+    D, v = disc
+    m, _, _ = inputs
+    v = {**v, "params": jax.tree.map(lambda p: p + 0.05, v["params"])}  # gamma != 0
+    hs = jax.random.uniform(jax.random.key(5), (3 * B, S, S, 1))
+
+    @jax.jit
+    def run(params, h, cond):
+        def f(params, h):
+            lg, upd = D.apply({**v, "params": params}, h, cond, groups=3,
+                              mutable=["batch_stats"])
+            return jnp.sum(lg * jnp.arange(1.0, 3 * B + 1)), (lg, upd["batch_stats"])
+        return jax.grad(f, argnums=(0, 1), has_aux=True)(params, h)
+
+    (gp_s, gh_s), (lg_s, st_s) = run(v["params"], hs, m)
+    (gp_t, gh_t), (lg_t, st_t) = run(v["params"], hs, jnp.tile(m, (3, 1, 1, 1)))
+    np.testing.assert_allclose(lg_s, lg_t, rtol=1e-5, atol=1e-5)
+    for a, b in zip(jax.tree.leaves((gp_s, gh_s, st_s)), jax.tree.leaves((gp_t, gh_t, st_t)),
+                    strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    assert float(jnp.abs(gp_s["c_cblr0"]["Conv_0"]["kernel"]).max()) > 0  # the branch learns
+    with pytest.raises(AssertionError):  # neither one group's nor one per sample
+        D.apply(v, hs, m[:2], groups=3, mutable=["batch_stats"])
+
+
 def _ls(x):  # log sigmoid by hand
     return -math.log1p(math.exp(-x))
 

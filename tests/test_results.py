@@ -1,6 +1,8 @@
 """experiments/RESULTS.md shows the numbers the scripts wrote to experiments/results/*.json."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -86,24 +88,28 @@ def test_readme_results_table_is_eval_json():
         assert row.startswith(f"| {label} | {r['maps']} | {r['problems']} | {r['runs']} |")
 
 
-@pytest.mark.slow
-def test_gpu_check_runs_in_its_reduced_mode(tmp_path, monkeypatch):
-    """experiments/gpu_check.py --reduced on this CPU: every part runs and is written."""
-    import importlib.util
+def _gpu_check(ctx):
+    """experiments/gpu_check.py --reduced in a process of its own: (exit code, stderr, the
+    JSON files it wrote)."""
+    p = ctx.popen([sys.executable, str(ROOT / "experiments" / "gpu_check.py"), "--reduced",
+                   "--out", str(ctx.tmp)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                  text=True)
+    err = p.communicate(timeout=900)[1]
+    return p.returncode, err[-3000:], sorted(ctx.tmp.glob("*.json"))
 
-    spec = importlib.util.spec_from_file_location("gpu_check",
-                                                  ROOT / "experiments" / "gpu_check.py")
-    gc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gc)
-    # the README's three-member sweep: the suite compiles that sweep once (tests/test_readme.py)
-    monkeypatch.setitem(gc.REDUCED, "sweep_k", 3)
-    r = gc.main(["--reduced", "--out", str(tmp_path)])
-    (f,) = tmp_path.glob("*.json")
-    assert json.loads(f.read_text())["wall_s"] == pytest.approx(r["wall_s"])  # the last write
+
+@pytest.mark.slow  # a subprocess
+@pytest.mark.background.with_args(_gpu_check)
+def test_gpu_check_runs_in_its_reduced_mode(background):
+    """experiments/gpu_check.py --reduced on this CPU: every part runs and is written."""
+    rc, err, files = background.result(_gpu_check)
+    assert rc == 0, err
+    (f,) = files
     r = json.loads(f.read_text())
-    assert set(r["planner"]) == {"4"} and r["skipped"] == [] and r["reduced"]
+    assert r["wall_s"] > 0 and r["skipped"] == [] and r["reduced"]
+    assert set(r["planner"]) == {"4"}
     assert r["train"]["tiny"]["samples_per_s"] > 0 and r["training"]["finite"]
-    assert r["train"]["tiny"]["sweep_k"] == 3
+    assert r["train"]["tiny"]["sweep_k"] == 2  # gpu_check.REDUCED
     assert all(0 <= row[a]["solved"] <= 1 and row[a]["iterations_per_s"] > 0
                for row in r["planner"].values() for a in ("rrt_star", "hrrt_star"))
     assert f.with_suffix(".md").read_text().startswith("# Accelerator check: cpu")

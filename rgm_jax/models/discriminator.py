@@ -107,7 +107,12 @@ class SelfAttention(nn.Module):
 
 
 class Discriminator(nn.Module):
-    """``__call__(h [N,s,s,1], cond [N,s,s,c], groups=1, train=True)`` -> logits [N]."""
+    """``__call__(h [N,s,s,1], cond, groups=1, train=True)`` -> logits [N]. ``cond`` is
+    [N,s,s,c], one condition per sample, or [N/groups,s,s,c], one group's conditions that every
+    group shares (the training step's case: the real batch and each of the T outputs are judged
+    against the same maps or states). A shared condition's branch runs once, on one group, and
+    its output is repeated for every group: the same function (its batch statistics per group
+    are that one group's), without computing the same branch groups times."""
 
     branch_widths: Sequence[int] = (8, 16)
     trunk_widths: Sequence[int] = (16, 32)
@@ -115,17 +120,23 @@ class Discriminator(nn.Module):
 
     @nn.compact
     def __call__(self, h, cond, groups: int = 1, train: bool = True):
-        assert h.shape[0] % groups == 0, (h.shape, groups)
-        kw = dict(groups=groups, bn_momentum=self.bn_momentum)
+        N = h.shape[0]
+        assert N % groups == 0, (h.shape, groups)
+        assert cond.shape[0] in (N, N // groups), (h.shape, cond.shape, groups)
+        shared = cond.shape[0] != N
+        kw = dict(bn_momentum=self.bn_momentum)
 
-        def branch(x, name):
+        def branch(x, name, groups):
             for j, w in enumerate(self.branch_widths):
-                x = CBLR(w, name=f"{name}_cblr{j}", **kw)(x, train)
+                x = CBLR(w, groups=groups, name=f"{name}_cblr{j}", **kw)(x, train)
             return SelfAttention(name=f"{name}_attn")(x)
 
-        x = jnp.concatenate([branch(h, "h"), branch(cond.astype(h.dtype), "c")], axis=-1)
+        c = branch(cond.astype(h.dtype), "c", 1 if shared else groups)
+        if shared:
+            c = jnp.tile(c, (groups,) + (1,) * (c.ndim - 1))
+        x = jnp.concatenate([branch(h, "h", groups), c], axis=-1)
         for j, w in enumerate(self.trunk_widths):
-            x = CBLR(w, name=f"trunk_cblr{j}", **kw)(x, train)
+            x = CBLR(w, groups=groups, name=f"trunk_cblr{j}", **kw)(x, train)
         x = SelfAttention(name="trunk_attn")(x)
         H, W = x.shape[1:3]
         logit = nn.Conv(1, (H, W), padding="VALID", name="logit")(x)
