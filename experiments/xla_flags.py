@@ -3,11 +3,11 @@
     python experiments/xla_flags.py [--presets small,paper] [--batch 8] [--rounds 5]
 
 Per preset, in one process: ``train.train_step`` jitted twice, once with the options
-``train.STEP_COMPILER_OPTIONS`` sets by default for the backend and once with none (XLA's
-defaults), each compiled once; then ``--rounds`` rounds of one step of each, alternating, from
-copies of the same state and batch, so the machine's drift hits both alike. Also the two
-programs' losses after one step from the same state (the options must not change the maths
-beyond float rounding). Writes ``xla_flags.json`` and ``.md``.
+``train.STEP_COMPILER_OPTIONS`` (what every jit of the step is compiled with) and once with
+none (XLA's defaults), each compiled once; then ``--rounds`` rounds of one step of each,
+alternating, from copies of the same state and batch, so the machine's drift hits both
+alike. Also the two programs' losses after one step from the same state (the options must not
+change the maths beyond float rounding). Writes ``xla_flags.json`` and ``.md``.
 """
 
 from __future__ import annotations

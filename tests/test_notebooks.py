@@ -41,6 +41,9 @@ def _job(path: Path):
         blocks = [(f"{path.name}[cell {i}]", src) for i, src in enumerate(code)]
         if knobs := _knobs(path.name, ctx.tmp):
             blocks.insert(1, (f"{path.name}[the test's knobs]", _knob_block(knobs)))
+        # a notebook leaves the working directory where it found it
+        blocks.append(("the test's check", f"import os\nassert os.getcwd() == "
+                                           f"{str(path.parent)!r}, os.getcwd()\n"))
         return ctx.run_blocks(blocks, path.parent, ctx.tmp)
 
     job.__name__ = f"notebook_{path.stem}"

@@ -89,23 +89,26 @@ def test_readme_results_table_is_eval_json():
 
 
 def _gpu_check(ctx):
-    """experiments/gpu_check.py --reduced in a process of its own: (exit code, stderr, the
-    JSON files it wrote)."""
+    """experiments/gpu_check.py --reduced in a process of its own: (exit code, stdout,
+    stderr, the JSON files it wrote)."""
     p = ctx.popen([sys.executable, str(ROOT / "experiments" / "gpu_check.py"), "--reduced",
-                   "--out", str(ctx.tmp)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                   "--out", str(ctx.tmp)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                   text=True)
-    err = p.communicate(timeout=900)[1]
-    return p.returncode, err[-3000:], sorted(ctx.tmp.glob("*.json"))
+    out, err = p.communicate(timeout=900)
+    return p.returncode, out, err[-3000:], sorted(ctx.tmp.glob("*.json"))
 
 
 @pytest.mark.slow  # a subprocess
 @pytest.mark.background.with_args(_gpu_check)
 def test_gpu_check_runs_in_its_reduced_mode(background):
     """experiments/gpu_check.py --reduced on this CPU: every part runs and is written."""
-    rc, err, files = background.result(_gpu_check)
+    rc, out, err, files = background.result(_gpu_check)
     assert rc == 0, err
     (f,) = files
     r = json.loads(f.read_text())
+    md = f.with_suffix(".md").read_text()
+    # the files are the last write: the report printed at the end, with the final wall time
+    assert md.strip() in out and f"{r['wall_s']:.0f} s in all" in md
     assert r["wall_s"] > 0 and r["skipped"] == [] and r["reduced"]
     assert set(r["planner"]) == {"4"}
     assert r["train"]["tiny"]["samples_per_s"] > 0 and r["training"]["finite"]
