@@ -85,23 +85,16 @@ def _matmul_rate(reps: int) -> dict:
 def _compile_and_time(fn, state, batch, steps: int) -> dict:
     """Lower + compile (timed apart), XLA's cost analysis, then one warm-up step and ``steps``
     timed ones through the compiled executable (the state is donated and threaded on)."""
-    import jax
-
     t0 = time.perf_counter()
     lowered = fn.lower(state, batch)
     t1 = time.perf_counter()
     compiled = lowered.compile()
     t2 = time.perf_counter()
-    cost, ts = _cost(compiled), []
+    cost = _cost(compiled)
     mem = compiled.memory_analysis()  # XLA's own accounting: what a device must hold
     mem = {k: int(getattr(mem, k)) for k in ("argument_size_in_bytes", "output_size_in_bytes",
                                              "temp_size_in_bytes", "alias_size_in_bytes")
            if mem is not None and hasattr(mem, k)}
-    for _ in range(steps + 1):
-        t = time.perf_counter()
-        state, m = compiled(state, batch)
-        jax.block_until_ready((state, m))
-        ts.append(time.perf_counter() - t)
     return dict(
         flops_per_step=cost["flops"],
         flops_per_step_unoptimized_hlo=_cost(lowered)["flops"],  # a cross-check
@@ -109,14 +102,14 @@ def _compile_and_time(fn, state, batch, steps: int) -> dict:
         hlo_while_loops=compiled.as_text().count(" while("),  # threefry's; the scan is unrolled
         xla_memory=mem,
         compile=dict(lower_s=t1 - t0, compile_s=t2 - t1, total_s=t2 - t0),
-        warmup_step_s=ts[0],
-        step_s=float(np.median(ts[1:])),
+        **_time_calls(compiled, state, batch, steps),
     )
 
 
 def _time_calls(fn, state, batch, steps: int) -> dict:
-    """A function that is not one compiled program (``sweep_step``'s member strategy): its
-    first call (compiles) and the median of ``steps`` more, the state threaded on."""
+    """The first call of ``fn`` (a compile, unless ``fn`` is a compiled executable) and the
+    median of ``steps`` more, the state threaded on. ``fn`` need not be one compiled program
+    (``sweep_step``'s member strategy is not)."""
     import jax
 
     ts = []

@@ -72,7 +72,9 @@ def main() -> None:
         row = dict(checkpoint=spec, step=meta["step"],
                    config=dict(step_stats=state.config.step_stats,
                                step_gru=state.config.step_gru, T=state.config.T,
-                               T_infer=state.config.infer_steps),
+                               T_infer=state.config.infer_steps,
+                               enc_widths=state.config.enc_widths, n_res=state.config.n_res,
+                               g_params=sum(x.size for x in jax.tree.leaves(state.g_params))),
                    iou={g: float(res.scores.iou[i].mean()) for g, i in groups.items()},
                    connected={g: float(res.scores.connected[i].mean())
                               for g, i in groups.items()})
@@ -104,12 +106,14 @@ def markdown(summ: dict) -> str:
           "and HRRT* on the same seeds. Speedups: median over problems of RRT*'s restricted "
           "mean over HRRT*'s, 95 % bootstrap interval over maps and runs. Chosen by the "
           f"largest median speedup to within 5 % over all problems: **{summ['chosen']}**.", "",
-          "| checkpoint | step | IoU all / unseen / maze | maze conn. | first path all | "
-          "first path unseen | first path maze | 5 % all | 5 % seen | 5 % unseen |",
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+          "| checkpoint | step | G params | IoU all / unseen / maze | maze conn. | "
+          "first path all | first path unseen | first path maze | 5 % all | 5 % seen | "
+          "5 % unseen |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in summ["rows"]:
-        iou = r["iou"]
-        md.append(f"| `{r['checkpoint']}` | {r['step']} | {iou['all']:.3f} / "
+        iou, n_g = r["iou"], r["config"].get("g_params")  # rows written before it: no count
+        md.append(f"| `{r['checkpoint']}` | {r['step']} | "
+                  f"{'' if n_g is None else f'{n_g:,}'.replace(',', ' ')} | {iou['all']:.3f} / "
                   f"{iou['unseen']:.3f} / {iou['maze']:.3f} | {r['connected']['maze']:.2f} | "
                   f"{f(r['first']['all'])} | {f(r['first']['unseen'])} | "
                   f"{f(r['first']['maze'])} | {f(r['near_optimal']['all'])} | "

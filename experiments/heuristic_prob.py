@@ -8,7 +8,7 @@ problems and the share of runs that reach each target at the budget. The rows of
 sample cells in proportion to h (the paper); one more row per ``--modes`` x ``--mode-probs``
 samples with another ``PlannerConfig.heuristic_mode``: ``free`` (h on free cells only: the
 planner has the map, so no heuristic sample need land in an obstacle) or ``threshold``
-(uniform over the free cells with h > 0.5). Writes results/heuristic_prob.{json,md}, with the
+(uniform over the free cells with h > 0.5). Writes results/{--name}.{json,md}, with the
 row ``choose`` picks.
 
     python experiments/heuristic_prob.py --data data/small_v2_corridor --split val
@@ -47,6 +47,7 @@ def main() -> None:
     ap.add_argument("--mode-probs", default="0.6,0.95",
                     help="the heuristic_prob values the other modes run at")
     ap.add_argument("--out", default="experiments/results")
+    ap.add_argument("--name", default="heuristic_prob", help="writes results/NAME.{json,md}")
     a = ap.parse_args()
 
     state, meta = checkpoint.load_spec(a.checkpoint)
@@ -83,8 +84,8 @@ def main() -> None:
                         rrt_star_within_5pct=float(np.isfinite(base.near_optimal).mean()),
                         sweep=rows))
     out = Path(a.out)
-    write_json_atomic(out / "heuristic_prob.json", summ)
-    write_text_atomic(out / "heuristic_prob.md", markdown(summ))
+    write_json_atomic(out / f"{a.name}.json", summ)
+    write_text_atomic(out / f"{a.name}.md", markdown(summ))
 
 
 # The rule, set when the first validation sweep showed that a higher heuristic_prob buys

@@ -38,6 +38,35 @@ SECTIONS = [
      "Run A's steps 1800, 2400 and 3000, each exported with statistics recomputed over 64 "
      "training batches (`rgm-jax export --recompute-stats 64`): the shipped step is chosen "
      "here, by planning gain, not by IoU."),
+    ("Capacity at equal compute: the `small` preset against a wider generator, on validation",
+     "python experiments/choose_run.py --data data/small_v2_corridor --split val "
+     "--per-family 16 --seeds 2 --heuristic-prob 0.3 --checkpoint checkpoints/small "
+     "--checkpoint CANDIDATE ... --name capacity", "capacity.md", [],
+     "Two runs from the same seed on the `small` dataset (corridor ground truth), each on one "
+     "core of the 2-core CPU at the same time: `base` the `small` preset (3000 steps), `wide` "
+     "the same with every convolution 1.5x wider (in_width 24, enc_widths 48/96/96, "
+     "dec_widths 48/24; 2000 steps), 71 and 73 minutes (`rgm-jax train --preset small --data "
+     "data/small_v2_corridor --steps N --save-every 500 --devices 1 [--set ...]` under "
+     "`taskset`). A wide step costs about 1.5x a base one, so base 1500 / "
+     "wide 1000 and base 3000 / wide 2000 are pairs at equal compute. Each candidate is a "
+     "step exported with statistics recomputed over 64 training batches (`rgm-jax export "
+     "--run RUN --out CANDIDATE --step N --recompute-stats 64`); `checkpoints/small` is "
+     "the shipped model (1800 steps of the `small` preset), for reference. The rule, fixed "
+     "before the runs, keeps it: no candidate plans better."),
+    ("heuristic_prob for the widest, best-IoU candidate, on validation",
+     "python experiments/heuristic_prob.py --checkpoint CANDIDATE --data "
+     "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
+     "--modes '' --name heuristic_prob_wide (and checkpoints/small, --name "
+     "heuristic_prob_small)", "heuristic_prob_wide.md", [],
+     "The wide run's step 2000 (`wide_2000` of the capacity table) at three heuristic_prob, "
+     "on the same problems and seeds as the next table."),
+    ("heuristic_prob for the shipped model, on validation, beside the wide one",
+     "python experiments/heuristic_prob.py --checkpoint checkpoints/small --data "
+     "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
+     "--modes '' --name heuristic_prob_small", "heuristic_prob_small.md", [],
+     "The shipped model (`checkpoints/small`) on the same problems and seeds: the rule now "
+     "picks 0.45 for it, where the earlier sweep (pilot A at 600 steps, below) picked 0.3; "
+     "the test evaluation above still runs at 0.3."),
     ("The recurrence step by step, eval against train mode",
      "python experiments/recurrence.py --data data/small_v2_corridor --split val "
      "--checkpoint checkpoints/small_v1 --checkpoint RUN_A ... --name recurrence",

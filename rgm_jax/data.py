@@ -397,7 +397,8 @@ def batches(data: dict, key: jax.Array, batch_size: int, *, disk_radius: float =
     while True:
         k_epoch = jax.random.fold_in(key, epoch)
         perm = np.asarray(jax.random.permutation(k_epoch, P))
-        sym = np.asarray(jax.random.randint(jax.random.fold_in(k_epoch, 1), (P,), 0, 8))
+        if augment:  # a device call an epoch: made only when used
+            sym = np.asarray(jax.random.randint(jax.random.fold_in(k_epoch, 1), (P,), 0, 8))
         for i in range(i0 * batch_size, per_epoch * batch_size, batch_size):
             b = perm[i : i + batch_size]
             out = dict(
