@@ -22,6 +22,15 @@ SECTIONS = [
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
+    ("The same model and problems at heuristic_prob 0.45 (the rule's new pick on validation)",
+     "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
+     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.45 --out "
+     "experiments/results/eval_hp045", "eval_hp045/eval.md", [],
+     "HRRT* sampling the heuristic with probability 0.45, the value the rule picks for this "
+     "model on validation (`heuristic_prob_small.md`, chosen before this table was made); "
+     "everything else as the table above, which stays the headline until the evaluation's "
+     "default moves. On the unseen families HRRT*'s success at 5 % drops below RRT*'s here "
+     "(0.74 against 0.83)."),
     ("Choosing the run: 600-step pilots on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
      "--per-family 32 --seeds 3 --checkpoint checkpoints/small_v1 --checkpoint RUN_A@600 ... "
