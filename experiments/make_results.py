@@ -66,8 +66,7 @@ SECTIONS = [
     ("heuristic_prob for the widest, best-IoU candidate, on validation",
      "python experiments/heuristic_prob.py --checkpoint CANDIDATE --data "
      "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
-     "--modes '' --name heuristic_prob_wide (and checkpoints/small, --name "
-     "heuristic_prob_small)", "heuristic_prob_wide.md", [],
+     "--modes '' --name heuristic_prob_wide", "heuristic_prob_wide.md", [],
      "The wide run's step 2000 (`wide_2000` of the capacity table) at three heuristic_prob, "
      "on the same problems and seeds as the next table."),
     ("heuristic_prob for the shipped model, on validation, beside the wide one",
