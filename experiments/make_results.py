@@ -17,20 +17,20 @@ RES = HERE / "results"
 SECTIONS = [
     ("Does the learned heuristic make RRT* faster? Seen, unseen and MPD families",
      "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
-     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.3 --out "
+     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.45 --out "
      "experiments/results", "eval.md", [],
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
-    ("The same model and problems at heuristic_prob 0.45 (the rule's new pick on validation)",
+    ("The same model and problems at heuristic_prob 0.3 (the earlier default)",
      "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
-     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.45 --out "
-     "experiments/results/eval_hp045", "eval_hp045/eval.md", [],
-     "HRRT* sampling the heuristic with probability 0.45, the value the rule picks for this "
-     "model on validation (`heuristic_prob_small.md`, chosen before this table was made); "
-     "everything else as the table above, which stays the headline until the evaluation's "
-     "default moves. On the unseen families HRRT*'s success at 5 % drops below RRT*'s here "
-     "(0.74 against 0.83)."),
+     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.3 --out "
+     "experiments/results/eval_hp030", "eval_hp030/eval.md", [],
+     "HRRT* sampling the heuristic with probability 0.3, the value the rule picked on pilot "
+     "A's sweep; the headline above runs at 0.45, the rule's pick for the shipped model on "
+     "validation (`heuristic_prob_small.md`, chosen before either test table was made). "
+     "Smaller speedups, but on the unseen families HRRT* reaches 5 % in as many runs as "
+     "RRT* here (0.82 against 0.80), where at 0.45 it does not (0.74 against 0.83)."),
     ("Choosing the run: 600-step pilots on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
      "--per-family 32 --seeds 3 --checkpoint checkpoints/small_v1 --checkpoint RUN_A@600 ... "
@@ -75,7 +75,7 @@ SECTIONS = [
      "--modes '' --name heuristic_prob_small", "heuristic_prob_small.md", [],
      "The shipped model (`checkpoints/small`) on the same problems and seeds: the rule now "
      "picks 0.45 for it, where the earlier sweep (pilot A at 600 steps, below) picked 0.3; "
-     "the test evaluation above still runs at 0.3."),
+     "the test evaluation's default is 0.45 since."),
     ("The recurrence step by step, eval against train mode",
      "python experiments/recurrence.py --data data/small_v2_corridor --split val "
      "--checkpoint checkpoints/small_v1 --checkpoint RUN_A ... --name recurrence",

@@ -421,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", type=int, default=8)
     ev.add_argument("--iterations", type=int, default=6000,
                     help="planning budget (chosen on validation: experiments/budget.py)")
-    ev.add_argument("--heuristic-prob", type=float, default=0.3,
+    ev.add_argument("--heuristic-prob", type=float, default=0.45,
                     help="HRRT*'s probability of a heuristic sample (chosen on validation)")
     ev.add_argument("--heuristic-mode", default="proportional",
                     choices=("proportional", "free", "threshold"),

@@ -62,7 +62,7 @@ class EvalConfig:
     step: float = 3.0
     # HRRT* samples the heuristic with this probability: chosen on validation for the shipped
     # model (docs/evaluation.md); the planner's own default is the paper's P_h = 0.4.
-    heuristic_prob: float = 0.3
+    heuristic_prob: float = 0.45
     heuristic_mode: str = "proportional"  # how (PlannerConfig.heuristic_mode)
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)
     n_boot: int = 2000
