@@ -134,6 +134,10 @@ def test_rowwise_runs_the_slow_path_for_needing_rows_only():
         need.reshape(2, 3), -1.0, x.reshape(2, 3))
     np.testing.assert_array_equal(out2.reshape(-1), np.where(need, x**2, -1.0))
     assert float(f(jnp.array(False), 7.0, 3.0)) == 7.0 and float(f(True, 7.0, 3.0)) == 9.0
+    # A batch of one takes a real branch (no row loop) with the same answers.
+    for b in (True, False):
+        one = jax.jit(jax.vmap(f))(jnp.array([b]), -x[3:4], x[3:4])
+        np.testing.assert_array_equal(one, [9.0 if b else -3.0])
 
 
 def test_cost_update_on_the_used_prefix_is_bit_exact():

@@ -216,7 +216,7 @@ def test_every_iteration_keeps_the_tree_exact():
     step = jax.jit(lambda s, t: rrt._iteration(
         s, t, occ, start, goal, jnp.zeros(1), jnp.inf,
         jax.random.uniform(jax.random.fold_in(jax.random.key(3), t), (n_u,)), cfg))
-    rewires = 0
+    rewires = leaf_rewires = 0
     for t in range(400):
         prev_parent = np.asarray(state.tree.parent)
         state = step(state, t)
@@ -227,7 +227,13 @@ def test_every_iteration_keeps_the_tree_exact():
         want = tr.cost[tr.parent[:n]] + np.linalg.norm(pos - pos[tr.parent[:n]], axis=1)
         np.testing.assert_allclose(tr.cost[1:n], want[1:], rtol=1e-5, atol=1e-4,
                                    err_msg=f"iteration {t}")
+        # the child counts that let rewired leaves skip the whole-tree update are exact
+        kids = np.bincount(tr.parent[1:n], minlength=cfg.max_nodes)
+        np.testing.assert_array_equal(np.asarray(state.n_child), kids, err_msg=f"iteration {t}")
+        moved = tr.parent[: n - 1] != prev_parent[: n - 1]
+        leaf_rewires += int(np.sum(moved & (kids[: n - 1] == 0)))
     assert rewires > 20  # the check above saw subtrees move
+    assert 0 < leaf_rewires < rewires  # and both kinds of update: leaves alone, subtrees
 
 
 def test_hrrt_star_with_corridor_finds_first_path_sooner():

@@ -61,6 +61,9 @@ class _State:
     n_checks: jax.Array
     n_truncated: jax.Array
     n_scans: jax.Array
+    # [N] i32, children per node (None without rewiring): a rewire of leaves only sets their
+    # costs directly, and only a rewired subtree needs the whole-tree update
+    n_child: jax.Array | None = None
 
 
 def rewire_radius(n: jax.Array, H: int, W: int, cfg: PlannerConfig) -> jax.Array:
@@ -307,6 +310,7 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         free_K = in_set & segments_free(occ, p_K, jnp.broadcast_to(x_new, (K, 2)), L)
         n_checks += jnp.sum(in_set).astype(jnp.int32)
         cost_K = tree.cost[nb]
+        q_K, kids_K = parent[nb], state.n_child[nb]  # old parents, children
         # Choose parent: the cheapest collision-free near node (the lowest index on ties, so
         # the order of the near set does not matter), else the nearest.
         via_K = jnp.where(free_K, cost_K + nd_K, INF)
@@ -322,10 +326,11 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         # The writes below must come after every read above, or XLA keeps the old buffers
         # alive by copying them whole each iteration: make the slot depend on the reads (the
         # test is always true, but the compiler cannot know).
-        ok &= (jnp.min(nd_K) > -1.0) & (jnp.min(cost_K) > -INF) & (count >= 0)
+        ok &= ((jnp.min(nd_K) > -1.0) & (jnp.min(cost_K) > -INF) & (count >= 0)
+               & (jnp.min(q_K) >= 0) & (jnp.min(kids_K) >= 0))
         parent = parent.at[nb_drop].set(tree.n, mode="drop")
         edge = edge.at[nb_drop].set(nd_K, mode="drop")
-        rewired = jnp.any(rewire_K)
+        subtree = jnp.any(rewire_K & (kids_K > 0))  # a rewired node with descendants
     slot = jnp.where(ok, tree.n, N)
     n_used = tree.n + ok.astype(jnp.int32)
     parent = parent.at[slot].set(parent_new, mode="drop")
@@ -333,10 +338,17 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     px = tree.x.at[slot].set(x_new[0], mode="drop")
     py = tree.y.at[slot].set(x_new[1], mode="drop")
     cost = tree.cost.at[slot].set(tree.cost[parent_new] + edge_new, mode="drop")
+    n_child = state.n_child
     if cfg.rewires:
-        # A rewire lowers the cost of the whole subtree below it, exactly.
+        n_child = n_child.at[jnp.where(rewire_K, q_K, N)].add(-1, mode="drop")
+        n_child = n_child.at[jnp.where(ok, parent_new, N)].add(1, mode="drop")
+        n_child = n_child.at[slot].set(jnp.sum(rewire_K).astype(jnp.int32), mode="drop")
+        # A rewire lowers the cost of the whole subtree below it, exactly. Rewired leaves
+        # (most rewires) take cost(new) + edge directly; the whole-tree doubling runs only
+        # when a rewired node has descendants.
         if cfg.cost_update == "doubling":
-            cost = jnp.where(rewired, path_costs(parent, edge, rewired, n_used), cost)
+            cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
+            cost = _subtree_costs(subtree, cost, parent, edge, n_used)
         else:
             cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
             fresh = jnp.zeros((N,), bool).at[nb_drop].set(True, mode="drop")
@@ -391,7 +403,13 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         n_truncated=n_truncated,
         n_scans=state.n_scans + jnp.stack([scan_nearest, scan_near, scan_goal & active]).astype(
             jnp.int32),
+        n_child=n_child,
     )
+
+
+# Costs after a rewire that moved a subtree (``need``): the whole-tree doubling, which under
+# vmap only the problems that need it pay, one at a time.
+_subtree_costs = rowwise(lambda cost, parent, edge, n: path_costs(parent, edge, True, n))
 
 
 def _goal_cap(H: int, W: int, cfg: PlannerConfig) -> int:
@@ -416,6 +434,7 @@ def init_state(start_2: jax.Array, H: int, W: int, cfg: PlannerConfig) -> _State
         n_checks=jnp.array(0, jnp.int32),
         n_truncated=jnp.array(0, jnp.int32),
         n_scans=jnp.zeros((3,), jnp.int32),
+        n_child=jnp.zeros((cfg.max_nodes,), jnp.int32) if cfg.rewires else None,
     )
 
 
