@@ -86,18 +86,34 @@ def settings(quick: bool) -> dict:
     )  # fmt: skip
 
 
-def _goal_check(speedup: dict, cost_vs_ompl: dict) -> dict | None:
+def _goal_check(speedup: dict, cost_vs_ompl: dict, row_201: dict | None = None,
+                tree_sizes: dict | None = None) -> dict | None:
+    """The planner issue's goals against this run: B = 64 at least 1x OMPL per core (moonshot
+    5x) at equal cost, 201 x 201 at least 2x, and the grid's time per iteration at 16 k nodes
+    at most 1.5x its time at 1 k."""
     if "64" not in speedup:
         return None
-    return dict(
+    out = dict(
         B=64,
-        target_speedup=5.0,
+        target_speedup=1.0,
+        moonshot_speedup=5.0,
         speedup=speedup["64"],
-        speedup_met=speedup["64"] >= 5.0,
+        speedup_met=speedup["64"] >= 1.0,
+        moonshot_met=speedup["64"] >= 5.0,
         median_cost_ratio_vs_ompl=cost_vs_ompl["64"]["median_cost_ratio"],
         cost_tolerance=COST_TOLERANCE,
         cost_met=cost_vs_ompl["64"]["median_cost_ratio"] <= 1.0 + COST_TOLERANCE,
     )
+    if row_201 and row_201.get("speedup_vs_ompl") is not None:
+        out["map_201"] = dict(target_speedup=2.0, speedup=row_201["speedup_vs_ompl"],
+                              met=row_201["speedup_vs_ompl"] >= 2.0)
+    rows = {r["n"]: r for r in (tree_sizes or {}).get("rows", [])}
+    if 1024 in rows and 16384 in rows:
+        lo, hi = (rows[n]["jnp_grid"]["us_per_it"] for n in (1024, 16384))
+        out["tree_size"] = dict(target_ratio=1.5, us_per_it_1k=lo, us_per_it_16k=hi,
+                                ratio=hi / lo if lo > 0 else None,
+                                met=bool(lo > 0 and hi / lo <= 1.5))
+    return out
 
 
 def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
@@ -168,7 +184,7 @@ def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
         speedup_divisor_note=div_note,
         speedup_vs_ompl=speedup,
         cost_vs_ompl=cost_vs_ompl,
-        goal_check=_goal_check(speedup, cost_vs_ompl),
+        goal_check=_goal_check(speedup, cost_vs_ompl, row_201, tree_sizes),
         jnp=jnp_res,
         ompl=ompl,
         numpy_reference=ref,

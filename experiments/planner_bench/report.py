@@ -259,16 +259,31 @@ def _goal(d: dict) -> list[str]:
     gc = d.get("goal_check")
     if not gc:
         return ["## Goal", "", "Not evaluated in this run (needs B = 64 and OMPL)."]
-    return [
-        "## Goal",
+
+    def met(ok):
+        return "met" if ok else "NOT met"
+
+    L = [
+        "## Goals",
         "",
-        f"Target: at B = 64, aggregate it/s per core >= 5x OMPL's single-thread it/s at equal "
-        f"or better cost. Measured: **{gc['speedup']:.3f}x** "
-        f"({'met' if gc['speedup_met'] else 'NOT met'}); median cost ratio jnp / OMPL on the "
-        f"shared problems {fmt(gc['median_cost_ratio_vs_ompl'], '{:.3f}')} "
-        f"({'met' if gc['cost_met'] else 'NOT met'}: equal means within "
-        f"{gc['cost_tolerance']:.0%}).",
+        f"- B = 64: aggregate it/s per core at least {gc['target_speedup']:g}x OMPL's "
+        f"single-thread it/s at equal or better cost (moonshot {gc['moonshot_speedup']:g}x). "
+        f"Measured: **{gc['speedup']:.3f}x** ({met(gc['speedup_met'])}; moonshot "
+        f"{met(gc['moonshot_met'])}); median cost ratio jnp / OMPL on the shared problems "
+        f"{fmt(gc['median_cost_ratio_vs_ompl'], '{:.3f}')} ({met(gc['cost_met'])}: equal means "
+        f"within {gc['cost_tolerance']:.0%}).",
     ]
+    if "map_201" in gc:
+        g = gc["map_201"]
+        L.append(f"- 201 x 201, 20 000 iterations: at least {g['target_speedup']:g}x OMPL per "
+                 f"core. Measured: **{g['speedup']:.3f}x** ({met(g['met'])}).")
+    if "tree_size" in gc:
+        g = gc["tree_size"]
+        L.append(f"- Time per iteration at 16 k nodes at most {g['target_ratio']:g}x the time at "
+                 f"1 k (grid index, the curve above): {g['us_per_it_16k']:.1f} against "
+                 f"{g['us_per_it_1k']:.1f} us, **{fmt(g['ratio'], '{:.1f}x')}** "
+                 f"({met(g['met'])}).")
+    return L
 
 
 def _checks(d: dict) -> list[str]:
