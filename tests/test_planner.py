@@ -140,7 +140,8 @@ def test_chunking_does_not_change_results():
 
 
 @pytest.mark.parametrize("alg,extra", [
-    ("rrt_star", {}),
+    # A small k_near: near sets truncated, mostly in blocks that did not overflow.
+    ("rrt_star", {"k_near": 8}),
     # A heuristic crowds nodes into few buckets; small buckets overflow; k-nearest sets.
     ("hrrt_star_informed", {"neighbors": "knn", "bucket_cap": 4}),
 ])
@@ -172,6 +173,8 @@ def test_grid_index_gives_the_scans_results_bit_for_bit(alg, extra):
         assert fell_back[1] > 0  # near sets in overflowing buckets
     else:
         assert fell_back[0] < 0.4 * keys.size * cfg.iterations  # most the grid answered
+        # truncated near sets the block answered (its lowest ids) without a scan
+        assert fell_back[1] < grid.n_truncated.sum()
 
 
 def test_relaxation_and_doubling_agree():

@@ -227,18 +227,25 @@ def _near(state: _State, p_2, r2, need, H, W, cfg: PlannerConfig):
     if cfg.index == "scan":
         return (*_near_scan((jnp.zeros(K),), tree.x, tree.y, tree.n, p_2, r2), jnp.array(False))
     ids, bx, by, over, _ = index.block(state.grid, p_2, H, W, cfg)
-    nb_K, count = _near_set((bx - p_2[0]) ** 2 + (by - p_2[1]) ** 2, r2, K)
+    d2_M = (bx - p_2[0]) ** 2 + (by - p_2[1]) ** 2
+    nb_K, count = _near_set(d2_M, r2, K)
     nb_K = jnp.where(nb_K < ids.shape[0], ids[jnp.minimum(nb_K, ids.shape[0] - 1)], N)
 
-    def slow(fast, x_N, y_N, n, p, r2):
+    def slow(fast, x_N, y_N, n, p, r2, ids, d2_M, over):
         def on(S):
             nb, c = _near_scan(fast, x_N[:S], y_N[:S], n, p, r2)
             return jnp.where(nb < S, nb, N), c
-        return on_used(n, N, on)
 
-    # More than K in the ball: the first K by index may lie in any bucket: scan in order.
-    scan = need & (over | (count > K))
-    return (*rowwise(slow)(scan, (nb_K, count), tree.x, tree.y, tree.n, p_2, r2), scan)
+        # Without an overflow the block holds the whole ball: its K lowest ids are the set.
+        lowest = jnp.sort(jnp.where(d2_M <= r2, ids, N))[:K]
+        return jax.lax.cond(over, lambda: on_used(n, N, on), lambda: (lowest, fast[1]))
+
+    # More than K in the ball: the set is its K lowest ids, which the block holds unless one
+    # of its buckets overflowed; then they may lie anywhere: scan in order.
+    scan = need & over
+    slow_path = need & (over | (count > K))
+    return (*rowwise(slow)(slow_path, (nb_K, count), tree.x, tree.y, tree.n, p_2, r2, ids,
+                           d2_M, over), scan)
 
 
 def _best_goal_scan(fast, cost_N, goal_dist_N):
