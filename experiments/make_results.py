@@ -63,6 +63,23 @@ SECTIONS = [
      "--run RUN --out CANDIDATE --step N --recompute-stats 64`); `checkpoints/small` is "
      "the shipped model (1800 steps of the `small` preset), for reference. The rule, fixed "
      "before the runs, keeps it: no candidate plans better."),
+    ("Ground truth (rrt50 against the corridor) and depth (six residual blocks), on validation",
+     "python experiments/choose_run.py --data data/small_v2_corridor --split val "
+     "--per-family 16 --seeds 2 --heuristic-prob 0.45 --checkpoint checkpoints/small "
+     "--checkpoint CANDIDATE ... --name ground_truth_depth", "ground_truth_depth.md", [],
+     "Two runs from the shipped model's seed and settings (`rgm-jax train --preset small "
+     "--save-every 300 --set keep=20 --set eval_every=150 --set figure_every=600 --devices 1`, "
+     "one core each, side by side): `rrt50` on `data/small_v2_rrt50` (the paper's ground "
+     "truth on the same 10 500 training problems, `rgm-jax data build --preset small "
+     "--ground-truth rrt50`), steps 1200 and 1800 (the shipped model's 1800 on the corridor: "
+     "equal data and steps); `deep` with `--set n_res=6` on the corridor data, steps 1200 and "
+     "1500 (1500 six-block steps are the shipped model's compute within 6 %: a step costs "
+     "1.27x by XLA's FLOP count). Each exported with statistics recomputed over 64 training "
+     "batches. IoU is against the corridor, so the rrt50 runs' is low by construction; the "
+     "choice is by planning gain. The rule, fixed before, picks `deep` at 1500 "
+     "(`checkpoints/small_deep`); the corridor beats rrt50 at equal data and steps. The "
+     "candidates' paths (logs/cand/..., not kept) were shortened to their names by hand; the "
+     "numbers are the script's."),
     ("heuristic_prob for the widest, best-IoU candidate, on validation",
      "python experiments/heuristic_prob.py --checkpoint CANDIDATE --data "
      "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
