@@ -80,6 +80,15 @@ SECTIONS = [
      "(`checkpoints/small_deep`); the corridor beats rrt50 at equal data and steps. The "
      "candidates' paths (logs/cand/..., not kept) were shortened to their names by hand; the "
      "numbers are the script's."),
+    ("heuristic_prob for the deeper candidate, on validation",
+     "python experiments/heuristic_prob.py --checkpoint checkpoints/small_deep --data "
+     "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
+     "--modes '' --name heuristic_prob_deep", "heuristic_prob_deep.md", [],
+     "`checkpoints/small_deep` (six residual blocks, 1500 steps) on the same problems and "
+     "seeds as the shipped model's sweep below (`heuristic_prob_small.md`): the rule picks "
+     "0.45 for it too. On these 60 problems it is level with the shipped model (2.73x "
+     "against 2.70x to within 5 % at 0.45, 3.39x against 3.24x at 0.6), where the 80 of the "
+     "table above gave it 2.92x against 2.47x: the gap is within the sampling of problems."),
     ("heuristic_prob for the widest, best-IoU candidate, on validation",
      "python experiments/heuristic_prob.py --checkpoint CANDIDATE --data "
      "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
