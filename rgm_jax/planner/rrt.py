@@ -353,11 +353,10 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         # A rewire lowers the cost of the whole subtree below it, exactly. Rewired leaves
         # (most rewires) take cost(new) + edge directly; the whole-tree doubling runs only
         # when a rewired node has descendants.
+        cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
         if cfg.cost_update == "doubling":
-            cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
             cost = _subtree_costs(subtree, cost, parent, edge, n_used)
         else:
-            cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
             fresh = jnp.zeros((N,), bool).at[nb_drop].set(True, mode="drop")
             cost = relax_subtrees(parent, edge, cost, fresh)
 
