@@ -279,6 +279,26 @@ def test_other_algorithms_solve_and_stay_valid(alg):
         assert np.median(r.cost) < 1.10 * OPT[b]
 
 
+def test_refilled_slots_give_the_chunks_results():
+    """Runs that stop at their first path hand their slot to the next run: every row's result
+    is what chunks run to their slowest row give (rows of different lengths share slots),
+    and a path cut at ``max_path`` points is the uncut path's start."""
+    cfg = PlannerConfig(algorithm="rrt", iterations=2000, max_nodes=2001, record_every=50,
+                        stop_at_first=True, chunk=4, keep_tree=False)
+    keys = jax.random.split(jax.random.key(3), (6, len(OCC)))
+    refilled = jax.device_get(plan_batch(OCC, START, GOAL, None, keys,
+                                         cfg.replace(max_path=8), opt_cost_B=OPT))
+    chunked = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, cfg.replace(refill=False),
+                                        opt_cost_B=OPT))
+    assert refilled.success.mean() > 0.9 and len(np.unique(refilled.done_iter)) > 12
+    same = jax.tree.map(lambda a, b: np.array_equal(a, b, equal_nan=True),
+                        refilled.replace(path=0), chunked.replace(path=0))
+    assert all(jax.tree.leaves(same)), same
+    found = chunked.success
+    assert (refilled.path_len[found] > 8).all()  # every path was cut, and reports its length
+    np.testing.assert_array_equal(refilled.path, chunked.path[:, :, :8])
+
+
 def test_unreachable_goal_is_no_error():
     occ = np.zeros((1, 16, 16), bool)
     occ[0, :, 8] = True

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rgm_jax.planner import rrt
 from rgm_jax.planner.config import PlannerConfig
 from rgm_jax.planner.rrt import PlanResult, plan_one
 
@@ -32,10 +33,62 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
         return plan_one(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, k, opt_B[b], cfg)
 
     chunk = cfg.chunk or (8 if jax.default_backend() == "cpu" else S * B)
-    res = jax.lax.map(one, (b_R, k_R), batch_size=min(chunk, S * B))
+    if cfg.stop_at_first and cfg.refill and chunk < S * B:
+        res = _refilled(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, opt_B, b_R, k_R, chunk, cfg)
+    else:
+        res = jax.lax.map(one, (b_R, k_R), batch_size=min(chunk, S * B))
     if seeded:
         res = jax.tree.map(lambda x: x.reshape((S, B) + x.shape[1:]), res)
     return res
+
+
+def _refilled(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, opt_B, b_R, k_R, C: int,
+              cfg: PlannerConfig) -> PlanResult:
+    """Every row's run, ``C`` at a time, each slot taking the next row as soon as its run is
+    over: runs that stop at their first path vary in length many times over, and a fixed
+    chunk would run until its slowest run ends. A row's result depends on its own inputs
+    only, so it is the result ``lax.map`` over chunks gives."""
+    R = b_R.shape[0]
+
+    def prob(b):
+        h = None if heur_BxHxW is None else heur_BxHxW[b]
+        return rrt.problem(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, opt_B[b], cfg)
+
+    def fresh(row):
+        p = prob(b_R[row])
+        return p, rrt.start_run(p, cfg)
+
+    probs, runs = jax.vmap(fresh)(jnp.arange(C))
+    p0, r0 = jax.tree.map(lambda a: a[0], (probs, runs))
+    out = jax.tree.map(lambda a: jnp.zeros((R,) + a.shape, a.dtype),
+                       jax.eval_shape(lambda r, p: rrt.finish(r, p, cfg), r0, p0))
+
+    def body(c):
+        probs, runs, row_C, nxt, out = c
+        keys = k_R[jnp.maximum(row_C, 0)]
+        runs = jax.vmap(lambda r, p, k: rrt.record(r, p, k, cfg))(runs, probs, keys)
+        over = (row_C >= 0) & jax.vmap(lambda r: rrt.run_over(r, cfg))(runs)
+        slots = jnp.nonzero(over, size=C, fill_value=0)[0]
+
+        def one(i, c):  # a slot whose run is over: keep its result, start the next row
+            probs, runs, row_C, nxt, out = c
+            k = slots[i]
+            p, r = jax.tree.map(lambda a: a[k], (probs, runs))
+            out = jax.tree.map(lambda o, v: o.at[row_C[k]].set(v), out, rrt.finish(r, p, cfg))
+            new = jnp.minimum(nxt, R - 1)
+            p_new, r_new = fresh(new)
+            take = nxt < R
+            probs, runs = jax.tree.map(
+                lambda a, v, old: a.at[k].set(jnp.where(take, v, old)),
+                (probs, runs), (p_new, r_new), (p, r))
+            row_C = row_C.at[k].set(jnp.where(take, nxt, -1))
+            return probs, runs, row_C, nxt + take.astype(nxt.dtype), out
+
+        return jax.lax.fori_loop(0, jnp.sum(over.astype(jnp.int32)), one,
+                                 (probs, runs, row_C, nxt, out))
+
+    c0 = (probs, runs, jnp.arange(C), jnp.array(C), out)
+    return jax.lax.while_loop(lambda c: jnp.any(c[2] >= 0), body, c0)[4]
 
 
 plan_batch_jit = jax.jit(_core, static_argnames=("cfg",))

@@ -57,6 +57,10 @@ class PlannerConfig:
     # small chunks keep the buffers in cache (docs/planner.md has the measurements).
     # None: 8 on a CPU, the whole batch on an accelerator (its lanes want width).
     chunk: int | None = None
+    # With stop_at_first, a run that is done hands its slot in the chunk to the next run
+    # waiting (batch.py), where a chunk would otherwise run until its slowest run ends.
+    # The same results either way.
+    refill: bool = True
     # What comes back: the final tree (N x 7 numbers a run) and a path buffer of max_path
     # points (None: max_nodes + 1, never cut). 50 ground-truth runs x 256 problems of 20 k
     # nodes would be 7 GB of trees.

@@ -34,8 +34,12 @@ def rowwise(slow: Callable) -> Callable:
         need, fast, args = jax.tree.map(
             batched, (need, fast, args), (in_batched[0], in_batched[1], tuple(in_batched[2:])))
         if B == 1:  # a real branch, without the loop's row copies
-            out = f(*jax.tree.map(lambda a: a[0], (need, fast, *args)))
-            return jax.tree.map(lambda a: a[None], out), jax.tree.map(lambda _: True, out)
+            def one():  # rows taken inside the branch: its operands are the loop's own buffers
+                row = jax.tree.map(lambda a: a[0], (fast, *args))
+                return jax.tree.map(lambda a: a[None], slow(*row))
+
+            out = jax.lax.cond(need[0], one, lambda: fast)
+            return out, jax.tree.map(lambda _: True, out)
         rows = jnp.nonzero(need, size=B, fill_value=0)[0]
 
         def one(k, out):

@@ -1,10 +1,11 @@
 """One planning problem, start to finish, as a pure function: RRT, RRT*, HRRT*, Informed RRT*.
 
-``plan_one`` runs a static number of iterations (a ``lax.scan`` over record chunks), so
-``vmap`` over problems and seeds is free; a problem that is ``done`` (``stop_at_first``) or whose
-buffer is full simply stops changing. With ``stop_at_first`` the chunks run in a while loop
-that ends once every run vmapped together is done. ``plan_batch`` in ``batch.py`` is the
-checked entry point.
+``plan_one`` runs a static number of iterations in record chunks (``record``, a ``fori_loop``
+of iterations), so ``vmap`` over problems and seeds is free; a problem that is ``done``
+(``stop_at_first``) or whose buffer is full simply stops changing. With ``stop_at_first`` the
+chunks run in a while loop that ends once every run vmapped together is done; ``batch.py``
+drives ``start_run`` / ``record`` / ``finish`` itself to refill the slots of runs that are
+over. ``plan_batch`` in ``batch.py`` is the checked entry point.
 """
 
 from __future__ import annotations
@@ -328,13 +329,14 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
         edge_new = jnp.where(better, nd_K[j], e_near)
         c_new = tree.cost[parent_new] + edge_new
         # Rewire: near nodes that are cheaper through x_new hang from it.
-        rewire_K = free_K & (c_new + nd_K < cost_K - REWIRE_EPS)
-        nb_drop = jnp.where(rewire_K, nb, N)  # out of bounds: dropped by the scatter
         # The writes below must come after every read above, or XLA keeps the old buffers
-        # alive by copying them whole each iteration: make the slot depend on the reads (the
-        # test is always true, but the compiler cannot know).
-        ok &= ((jnp.min(nd_K) > -1.0) & (jnp.min(cost_K) > -INF) & (count >= 0)
-               & (jnp.min(q_K) >= 0) & (jnp.min(kids_K) >= 0))
+        # alive by copying them whole each iteration: make the slot and the rewired set
+        # depend on the reads (the test is always true, but the compiler cannot know).
+        read = ((jnp.min(nd_K) > -1.0) & (jnp.min(cost_K) > -INF) & (count >= 0)
+                & (jnp.min(q_K) >= 0) & (jnp.min(kids_K) >= 0))
+        rewire_K = free_K & (c_new + nd_K < cost_K - REWIRE_EPS) & read
+        nb_drop = jnp.where(rewire_K, nb, N)  # out of bounds: dropped by the scatter
+        ok &= read
         parent = parent.at[nb_drop].set(tree.n, mode="drop")
         edge = edge.at[nb_drop].set(nd_K, mode="drop")
         subtree = jnp.any(rewire_K & (kids_K > 0))  # a rewired node with descendants
@@ -444,22 +446,28 @@ def init_state(start_2: jax.Array, H: int, W: int, cfg: PlannerConfig) -> _State
     )
 
 
-def plan_one(
-    occ_HxW: jax.Array,
-    start_2: jax.Array,
-    goal_2: jax.Array,
-    heuristic_HxW: jax.Array | None,
-    key: jax.Array,
-    opt_cost: jax.Array,
-    cfg: PlannerConfig,
-) -> PlanResult:
-    """Plan on one grid. ``heuristic_HxW`` must already be at the grid's resolution (or None).
+@struct.dataclass
+class Problem:
+    """What one run plans on, ready for the iterations (``problem`` builds it)."""
 
-    ``opt_cost`` (inf when unknown) sets the targets of ``hit_iter``. Pure: jit and vmap freely.
-    """
-    H, W = occ_HxW.shape
-    start = start_2.astype(jnp.float32)
-    goal = goal_2.astype(jnp.float32)
+    occ: jax.Array  # [H, W] bool
+    start: jax.Array  # [2] f32
+    goal: jax.Array  # [2] f32
+    cdf: jax.Array  # [H W] f32, the heuristic's sampling distribution ([1] without one)
+    opt_cost: jax.Array  # [] f32, inf when unknown
+
+
+@struct.dataclass
+class Run:
+    """A run between record chunks: its state, the best cost after each chunk so far, and how
+    many chunks it has done."""
+
+    state: _State
+    curve: jax.Array  # [iterations // record_every] f32 (inf: not yet recorded)
+    r: jax.Array  # [] i32
+
+
+def problem(occ_HxW, start_2, goal_2, heuristic_HxW, opt_cost, cfg: PlannerConfig) -> Problem:
     if cfg.uses_heuristic:
         if heuristic_HxW is None:
             raise ValueError(f"algorithm {cfg.algorithm!r} needs a heuristic")
@@ -467,40 +475,43 @@ def plan_one(
             heuristic_HxW, occ_HxW, cfg.heuristic_mode, cfg.heuristic_threshold))
     else:
         cdf = jnp.zeros((1,), jnp.float32)
-    opt_cost = jnp.asarray(opt_cost, jnp.float32)
-    state = init_state(start, H, W, cfg)
+    return Problem(occ=occ_HxW, start=start_2.astype(jnp.float32),
+                   goal=goal_2.astype(jnp.float32), cdf=cdf,
+                   opt_cost=jnp.asarray(opt_cost, jnp.float32))
 
-    def record(state, c):
-        # One draw for the whole chunk: record c's randomness depends on (key, c) only.
-        u_IxU = draw_uniforms(jax.random.fold_in(key, c), cfg.record_every, cfg)
 
-        def body(i, s):
-            return _iteration(s, c * cfg.record_every + i, occ_HxW, start, goal, cdf, opt_cost,
-                              u_IxU[i], cfg)
+def start_run(p: Problem, cfg: PlannerConfig) -> Run:
+    H, W = p.occ.shape
+    return Run(state=init_state(p.start, H, W, cfg),
+               curve=jnp.full((cfg.iterations // cfg.record_every,), INF), r=jnp.array(0))
 
-        state = jax.lax.fori_loop(0, cfg.record_every, body, state)
-        return state, state.best_cost
 
-    n_rec = cfg.iterations // cfg.record_every
-    if cfg.stop_at_first:
-        # Runs that stop at their first path (RRT ground truth) leave the loop once every
-        # run vmapped beside them is done: a chunk of RRT runs rarely needs the full budget.
-        def cond(c):
-            st, _, r = c
-            return (st.done_iter < 0) & (r < n_rec)
+def record(run: Run, p: Problem, key: jax.Array, cfg: PlannerConfig) -> Run:
+    """The run's next record chunk: ``record_every`` iterations, then its best cost."""
+    c = run.r
+    # One draw for the whole chunk: record c's randomness depends on (key, c) only.
+    u_IxU = draw_uniforms(jax.random.fold_in(key, c), cfg.record_every, cfg)
 
-        def step(c):
-            st, curve, r = c
-            st, best = record(st, r)
-            return st, curve.at[r].set(best), r + 1
+    def body(i, s):
+        return _iteration(s, c * cfg.record_every + i, p.occ, p.start, p.goal, p.cdf,
+                          p.opt_cost, u_IxU[i], cfg)
 
-        curve0 = jnp.full((n_rec,), INF)
-        state, curve, r_end = jax.lax.while_loop(cond, step, (state, curve0, jnp.array(0)))
-        curve = jnp.where(jnp.arange(n_rec) < r_end, curve, state.best_cost)
-    else:
-        state, curve = jax.lax.scan(record, state, jnp.arange(n_rec))
+    state = jax.lax.fori_loop(0, cfg.record_every, body, run.state)
+    return Run(state=state, curve=run.curve.at[c].set(state.best_cost), r=c + 1)
+
+
+def run_over(run: Run, cfg: PlannerConfig) -> jax.Array:
+    """Whether the run has nothing left to do: its budget is spent, or it stopped at its
+    first path (``stop_at_first``)."""
+    return (run.r >= cfg.iterations // cfg.record_every) | (run.state.done_iter >= 0)
+
+
+def finish(run: Run, p: Problem, cfg: PlannerConfig) -> PlanResult:
+    state = run.state
+    # Records a run that stopped early never made carry its final best cost.
+    curve = jnp.where(jnp.arange(run.curve.shape[0]) < run.r, run.curve, state.best_cost)
     found = jnp.isfinite(state.best_cost)
-    path, path_len = extract_path(state.tree, state.best_node, goal, found, cfg.max_path)
+    path, path_len = extract_path(state.tree, state.best_node, p.goal, found, cfg.max_path)
     return PlanResult(
         success=found,
         cost=state.best_cost,
@@ -517,3 +528,29 @@ def plan_one(
         n_scans=state.n_scans,
         tree=state.tree if cfg.keep_tree else None,
     )
+
+
+def plan_one(
+    occ_HxW: jax.Array,
+    start_2: jax.Array,
+    goal_2: jax.Array,
+    heuristic_HxW: jax.Array | None,
+    key: jax.Array,
+    opt_cost: jax.Array,
+    cfg: PlannerConfig,
+) -> PlanResult:
+    """Plan on one grid. ``heuristic_HxW`` must already be at the grid's resolution (or None).
+
+    ``opt_cost`` (inf when unknown) sets the targets of ``hit_iter``. Pure: jit and vmap freely.
+    """
+    p = problem(occ_HxW, start_2, goal_2, heuristic_HxW, opt_cost, cfg)
+    run = start_run(p, cfg)
+    if cfg.stop_at_first:
+        # Runs that stop at their first path (RRT ground truth) leave the loop once every
+        # run vmapped beside them is done (``batch.py`` refills their slots instead).
+        run = jax.lax.while_loop(lambda r: ~run_over(r, cfg), lambda r: record(r, p, key, cfg),
+                                 run)
+    else:
+        run = jax.lax.fori_loop(0, cfg.iterations // cfg.record_every,
+                                lambda _, r: record(r, p, key, cfg), run)
+    return finish(run, p, cfg)

@@ -194,18 +194,25 @@ def extract_path(tree: Tree, node: jax.Array, goal_2: jax.Array, found: jax.Arra
     ``P = max_points`` (default N + 1, always enough). A path longer than P keeps its first
     P points and still reports its true L, so ``L > P`` says it was cut. Padding repeats the
     goal, so a padded path still draws correctly. When ``found`` is False, L is 0.
+    Two walks up from ``node`` (its depth, then the points), so the cost follows the path's
+    length, not the buffer's.
     """
     N = tree.x.shape[0]
     P = N + 1 if max_points is None else max_points
 
-    def up(i, _):
-        return tree.parent[i], i
+    def depth_of(c):
+        i, d = c
+        return tree.parent[i], d + 1
 
-    _, chain = jax.lax.scan(up, node, None, length=N)  # node, parent(node), ..., root, root...
-    depth = jnp.argmax(chain == 0)  # index of the root in the chain
+    depth = jax.lax.while_loop(lambda c: (c[0] != 0) & (c[1] < N), depth_of, (node, 0))[1]
+
+    def put(c):  # the k-th ancestor of node is the path's point depth - k
+        i, k, ids = c
+        return tree.parent[i], k + 1, ids.at[depth - k].set(i, mode="drop")
+
+    ids = jax.lax.while_loop(lambda c: c[1] <= depth, put,
+                             (node, jnp.int32(0), jnp.zeros((P,), jnp.int32)))[2]
     L = depth + 2  # nodes root..node plus the goal
-    k = jnp.arange(P)
-    src = jnp.clip(depth - k, 0, N - 1)
-    pts = jnp.stack([tree.x[chain[src]], tree.y[chain[src]]], axis=-1)
-    pts = jnp.where((k < L - 1)[:, None], pts, goal_2[None, :].astype(jnp.float32))
+    pts = jnp.stack([tree.x[ids], tree.y[ids]], axis=-1)
+    pts = jnp.where((jnp.arange(P) < L - 1)[:, None], pts, goal_2[None, :].astype(jnp.float32))
     return pts, jnp.where(found, L, 0).astype(jnp.int32)
