@@ -59,7 +59,8 @@ def _gt_rates(preset: data.DatasetConfig, n: int) -> dict:
         problems=n,
         rrt_runs=gt.runs,
         rrt_iterations=gt.iterations,
-        rrt50_problems_per_s=_rate(lambda: ground_truth.rrt50(occ, st, gl, k, gt), n, reps=1),
+        # A run's length varies a lot with the problem and the machine: the median of three.
+        rrt50_problems_per_s=_rate(lambda: ground_truth.rrt50(occ, st, gl, k, gt), n, reps=3),
         corridor_problems_per_s=_rate(lambda: ground_truth.corridor(occ, st, gl, gt), n),
     )
 
@@ -70,7 +71,7 @@ def main(argv=None) -> None:
     ap.add_argument("--small-build", type=Path)
     a = ap.parse_args(argv)
     res = {}
-    for name, n in (("small", 32), ("paper", 16)):
+    for name, n in (("small", 32), ("paper", 32)):
         res[name] = _gt_rates(data.PRESETS[name], n)
     # The iterator, on a synthetic in-memory dataset of the small preset's shape.
     P, s = 1024, 64
