@@ -31,6 +31,20 @@ SECTIONS = [
      "validation (`heuristic_prob_small.md`, chosen before either test table was made). "
      "Smaller speedups, but on the unseen families HRRT* reaches 5 % in as many runs as "
      "RRT* here (0.82 against 0.80), where at 0.45 it does not (0.74 against 0.83)."),
+    ("The deeper candidate on the same test problems (not shipped)",
+     "rgm-jax eval --run checkpoints/small_deep --data data/small_v2_corridor --split test "
+     "--mpd ../shared/data/mpd --per-family 32 --seeds 2 --ompl-problems 4 --out "
+     "experiments/results/eval_small_deep", "eval_small_deep/eval.md", [],
+     "`checkpoints/small_deep` (six residual blocks, 1500 steps: the shipped model's compute "
+     "for training) at heuristic_prob 0.45 (the validation rule's pick for it), run once on "
+     "2026-12-18 with the same problems, seeds and planner as the headline, so its RRT* and "
+     "Informed RRT* runs are the headline's to the iteration and the comparison is paired. "
+     "To within 5 %: seen 3.27x (shipped 2.79x), unseen 2.06x (2.34x), MPD 2.26x (2.16x), "
+     "every interval overlapping the shipped model's; maze heuristics 4-connected in 22 % "
+     "(25 %). It was not shipped: validation had left the two level on its larger sample "
+     "(`heuristic_prob_deep.md`), the deeper generator costs 1.27x the FLOPs, and this "
+     "table, seen before the decision, shows no consistent gain; the headline is unchanged, "
+     "so no reported number was chosen by it."),
     ("Choosing the run: 600-step pilots on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
      "--per-family 32 --seeds 3 --checkpoint checkpoints/small_v1 --checkpoint RUN_A@600 ... "
@@ -81,6 +95,20 @@ SECTIONS = [
      "(`checkpoints/small_deep`); the corridor beats rrt50 at equal data and steps. The "
      "candidates' paths (logs/cand/..., not kept) were shortened to their names by hand; the "
      "numbers are the script's."),
+    ("A second seed of both arms, on validation",
+     "python experiments/choose_run.py --data data/small_v2_corridor --split val "
+     "--per-family 16 --seeds 2 --heuristic-prob 0.45 --checkpoint checkpoints/small "
+     "--checkpoint checkpoints/small_deep --checkpoint SMALL_SEED1 --checkpoint DEEP_SEED1 "
+     "--name seeds", "seeds.md", [],
+     "The shipped model's recipe and the deeper one's, each trained again from seed 1 "
+     "(`--set seed=1`, otherwise the commands of their cards: 1800 and 1500 steps, one core "
+     "each side by side, 2026-12-18; exported with statistics recomputed over 64 training "
+     "batches), on the problems and seeds of the depth table above (whose two rows this "
+     "table repeats). To within 5 %: the two-block recipe 2.47x and 2.39x, the six-block "
+     "2.92x and 2.49x; unseen families 2.43x / 1.89x against 2.85x / 2.36x. The deeper one "
+     "leads in both seeds, by less than its own seed-to-seed spread; on test (seed 0 only) "
+     "it trailed on the unseen families. SMALL_SEED1 and DEEP_SEED1 are the table's "
+     "`logs/seed1/...` exports (not kept in the repository)."),
     ("heuristic_prob for the deeper candidate, on validation",
      "python experiments/heuristic_prob.py --checkpoint checkpoints/small_deep --data "
      "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
