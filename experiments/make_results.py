@@ -37,8 +37,8 @@ SECTIONS = [
      "experiments/results/eval_small_deep", "eval_small_deep/eval.md", [],
      "`checkpoints/small_deep` (six residual blocks, 1500 steps: the shipped model's compute "
      "for training) at heuristic_prob 0.45 (the validation rule's pick for it), run once on "
-     "2026-12-18 with the same problems, seeds and planner as the headline, so its RRT* and "
-     "Informed RRT* runs are the headline's to the iteration and the comparison is paired. "
+     "2026-12-18 with the headline's problems and seeds; its RRT* and Informed RRT* runs "
+     "equal the headline's to the iteration (checked), so the comparison is paired. "
      "To within 5 %: seen 3.27x (shipped 2.79x), unseen 2.06x (2.34x), MPD 2.26x (2.16x), "
      "every interval overlapping the shipped model's; maze heuristics 4-connected in 22 % "
      "(25 %). It was not shipped: validation had left the two level on its larger sample "
