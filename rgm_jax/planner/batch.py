@@ -11,7 +11,7 @@ import numpy as np
 
 from rgm_jax.planner import rrt
 from rgm_jax.planner.config import PlannerConfig
-from rgm_jax.planner.rrt import PlanResult, plan_one
+from rgm_jax.planner.rrt import PlanResult
 
 
 def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerConfig):
@@ -27,32 +27,28 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
     b_R = jnp.tile(jnp.arange(B), S)
     k_R = keys.reshape(-1)
 
-    def one(args):
-        b, k = args
+    def prob(b):
         h = None if heur_BxHxW is None else heur_BxHxW[b]
-        return plan_one(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, k, opt_B[b], cfg)
+        return rrt.problem(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, opt_B[b], cfg)
 
     chunk = cfg.chunk or (8 if jax.default_backend() == "cpu" else S * B)
     if cfg.stop_at_first and cfg.refill and chunk < S * B:
-        res = _refilled(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, opt_B, b_R, k_R, chunk, cfg)
+        res = _refilled(prob, b_R, k_R, chunk, cfg)
     else:
-        res = jax.lax.map(one, (b_R, k_R), batch_size=min(chunk, S * B))
+        res = jax.lax.map(lambda a: rrt.plan_problem(prob(a[0]), a[1], cfg), (b_R, k_R),
+                          batch_size=min(chunk, S * B))
     if seeded:
         res = jax.tree.map(lambda x: x.reshape((S, B) + x.shape[1:]), res)
     return res
 
 
-def _refilled(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, opt_B, b_R, k_R, C: int,
-              cfg: PlannerConfig) -> PlanResult:
+def _refilled(prob, b_R, k_R, C: int, cfg: PlannerConfig) -> PlanResult:
     """Every row's run, ``C`` at a time, each slot taking the next row as soon as its run is
     over: runs that stop at their first path vary in length many times over, and a fixed
     chunk would run until its slowest run ends. A row's result depends on its own inputs
-    only, so it is the result ``lax.map`` over chunks gives."""
+    only, so it is the result ``lax.map`` over chunks gives. ``prob(b)`` builds problem b's
+    ``rrt.Problem``."""
     R = b_R.shape[0]
-
-    def prob(b):
-        h = None if heur_BxHxW is None else heur_BxHxW[b]
-        return rrt.problem(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, opt_B[b], cfg)
 
     def fresh(row):
         p = prob(b_R[row])

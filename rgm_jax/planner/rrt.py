@@ -543,7 +543,11 @@ def plan_one(
 
     ``opt_cost`` (inf when unknown) sets the targets of ``hit_iter``. Pure: jit and vmap freely.
     """
-    p = problem(occ_HxW, start_2, goal_2, heuristic_HxW, opt_cost, cfg)
+    return plan_problem(problem(occ_HxW, start_2, goal_2, heuristic_HxW, opt_cost, cfg), key, cfg)
+
+
+def plan_problem(p: Problem, key: jax.Array, cfg: PlannerConfig) -> PlanResult:
+    """``plan_one`` on a ``Problem`` already built."""
     run = start_run(p, cfg)
     if cfg.stop_at_first:
         # Runs that stop at their first path (RRT ground truth) leave the loop once every
