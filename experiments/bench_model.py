@@ -7,7 +7,8 @@ Each preset runs in a fresh subprocess (``--one PRESET``, printing one JSON line
 RSS (``ru_maxrss`` is monotone) and device memory are its own. Per preset: G/D1/D2 parameters;
 XLA's cost analysis of the compiled ``train_step_jit``; lower + compile time; the median step
 time after one warm-up; the FLOP rate against a float32 2048^2 ``jnp.dot`` in the same process;
-a K-member ``sweep_step`` (K ``lr_g`` values) against K sequential steps (skipped for
+a K-member ``sweep_step`` (K ``lr_g`` values) against K sequential steps of the same members
+(timed alternately with the members strategy; skipped for
 ``--no-sweep-for`` and when one step takes over ``--sweep-max-step-s``); and, when torch is
 installed (``--torch``), the PyTorch peer's step in a process of its own, as
 ``speedup_vs_torch`` = JAX samples/s over PyTorch's. Synthetic batch.
@@ -123,17 +124,34 @@ def _time_calls(fn, state, batch, steps: int) -> dict:
 
 def time_sweep_strategies(cfg, batch, K: int, steps: int):
     """A K-member sweep (learning rates ``1e-4 * 2**k``) stepped by each strategy of
-    ``train.sweep_step``, each from a fresh stacked state: (the stacked hypers, strategy ->
-    ``_compile_and_time``'s or ``_time_calls``' dict)."""
+    ``train.sweep_step``, each from a fresh stacked state, and the same K members stepped one
+    after another by ``train.train_step_jit`` as K separate states (the baseline). The members
+    strategy and the baseline alternate step by step, so the machine's drift hits both alike.
+    Returns (the stacked hypers, strategy or ``"sequential"`` -> a dict with ``step_s``, the
+    median seconds to step all K members once)."""
     import jax
 
     from rgm_jax import train
 
     hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
     init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
-    members = lambda s, b: train.sweep_step(s, b, "members")  # noqa: E731
-    return hypers, {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps),
-                    "members": _time_calls(members, init(), batch, steps)}
+    by = {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps)}
+    sweep = init()
+    seq = [jax.tree.map(lambda x, k=k: x[k], sweep) for k in range(K)]
+    sweep = init()  # the members were copies; a fresh stack for the strategy
+    ts = {"members": [], "sequential": []}
+    for _ in range(steps + 1):  # the first of each compiles or warms up
+        t = time.perf_counter()
+        sweep, m = train.sweep_step(sweep, batch, "members")
+        jax.block_until_ready((sweep, m))
+        ts["members"].append(time.perf_counter() - t)
+        t = time.perf_counter()
+        seq = [train.train_step_jit(st, batch)[0] for st in seq]
+        jax.block_until_ready(seq)
+        ts["sequential"].append(time.perf_counter() - t)
+    for k, v in ts.items():
+        by[k] = dict(warmup_step_s=v[0], step_s=float(np.median(v[1:])))
+    return hypers, by
 
 
 def bench_one(name: str, a) -> dict:
@@ -181,8 +199,8 @@ def bench_one(name: str, a) -> dict:
     if why:
         r["sweep"] = dict(k=K, status=why)
     else:
-        seq = K * B / (K * step_s)
         hypers, by = time_sweep_strategies(cfg, batch, K, a.steps)
+        seq = K * B / by.pop("sequential")["step_s"]
         default = train.sweep_strategy()
         r["sweep"] = dict(k=K, status="ok", strategy=default, lr_g=[float(x) for x in hypers.lr_g],
                           **by[default])
@@ -239,7 +257,9 @@ def write_md(path: Path, d: dict) -> None:
         "# Model train-step speed\n",
         f"{d['date']}, {machine.one_line(m)};"
         f" batch {d['batch']}, median of {d['steps']} steps after a warm-up, a process per preset."
-        f" FLOPs: XLA cost analysis; matmul: float32 {MATMUL_N}^2 `jnp.dot`; seq: K single steps\n",
+        f" FLOPs: XLA cost analysis; matmul: float32 {MATMUL_N}^2 `jnp.dot`; seq: the same K"
+        " members as separate states, a `train_step_jit` each, timed alternately with the"
+        " members strategy\n",
         "| preset | params G / D1 / D2 | GFLOP/step | compile s | step s | samples/s | peak RSS "
         "MB | XLA temp MB | GFLOP/s | matmul GFLOP/s | / matmul | sweep K | sweep samples/s | "
         "sweep / seq |",
@@ -291,7 +311,8 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, help="timed steps after one warm-up (default 5; quick 2)")
     ap.add_argument("--sweep-k", type=int, help="sweep members (default 4; quick 2)")
     ap.add_argument("--no-sweep-for", default="", help="comma-separated presets without a sweep")
-    ap.add_argument("--sweep-max-step-s", type=float, default=20.0)
+    ap.add_argument("--sweep-max-step-s", type=float, default=5.0,
+                    help="no sweep for a preset whose single step takes longer (default 5)")
     ap.add_argument("--quick", action="store_true", help="smoke run: tiny, batch 2, 2 steps")
     ap.add_argument("--out", type=Path, help="default experiments/results (quick: a temp dir)")
     ap.add_argument("--torch", choices=("auto", "yes", "no"), default="auto",

@@ -80,14 +80,15 @@ def train_part(p: dict) -> dict:
                                             p["steps"])
         K = p["sweep_k"]
         _, by = bench_model.time_sweep_strategies(cfg, batch, K, p["steps"])
+        seq_s = by.pop("sequential")["step_s"]  # K single steps, timed beside the members'
         sw = by[train.sweep_strategy()]
         out[name] = dict(batch=p["batch"], step_s=one["step_s"], compile_s=one["compile"]
                          ["total_s"], samples_per_s=p["batch"] / one["step_s"],
                          flops_per_step=one["flops_per_step"], sweep_k=K,
                          sweep_strategy=train.sweep_strategy(), sweep_step_s=sw["step_s"],
-                         sweep_over_sequential=K * one["step_s"] / sw["step_s"],
+                         sequential_step_s=seq_s, sweep_over_sequential=seq_s / sw["step_s"],
                          sweep_over_sequential_by_strategy={
-                             n: K * one["step_s"] / v["step_s"] for n, v in by.items()})
+                             n: seq_s / v["step_s"] for n, v in by.items()})
     return out
 
 

@@ -177,8 +177,10 @@ SECTIONS = [
      "the smallest at which every family but mazes reaches 5 % in at least 90 % of runs."),
     ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [],
      "With the PyTorch peer (`experiments/torch_peer.py`) where torch is installed."),
-    ("The train step's XLA options, side by side", "python experiments/xla_flags.py",
-     "xla_flags.md", [], "The step as `train.py` compiles it against XLA's defaults."),
+    ("The train step against variants that undo one of its choices",
+     "python experiments/step_variants.py", "step_variants.md", [],
+     "The step as `train.py` compiles it against XLA's defaults and against JAX's own "
+     "derivative of BatchNorm (docs/model.md, \"XLA options\" and \"BatchNorm's gradient\")."),
     ("Where the train step's time goes", "python experiments/profile_step.py",
      "profile_step.md", [], "Every XLA:CPU thunk of the profiled steps, matched to the HLO "
      "instruction and the layer it came from (docs/model.md)."),

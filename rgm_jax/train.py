@@ -41,6 +41,7 @@ from flax import struct
 
 from rgm_jax import losses
 from rgm_jax.models import Discriminator, Generator, sample_noise
+from rgm_jax.models.batch_norm import GRADS as BN_GRADS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,12 +62,15 @@ class ModelConfig:
     step_stats: bool = True  # BatchNorm running averages per recurrence step (models/per_step)
     step_gru: bool = False  # GRU weights per recurrence step (the paper's figure)
     T_infer: int | None = None  # steps run at inference (None: T); steps past T reuse step T's
+    bn_grad: str = "analytic"  # BatchNorm's gradient: closed form, or "autodiff" (the same math)
 
     def __post_init__(self):
         for f in ("T", "size"):
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"ModelConfig.{f}={v!r}: must be a positive int")
+        if self.bn_grad not in BN_GRADS:
+            raise ValueError(f"ModelConfig.bn_grad={self.bn_grad!r}: expected one of {BN_GRADS}")
         if self.T_infer is not None and (not isinstance(self.T_infer, int)
                                          or self.T_infer < self.T):
             raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
@@ -190,6 +194,7 @@ def generator(cfg: ModelConfig, steps: int | None = None) -> Generator:
         step_stats=cfg.step_stats,
         step_gru=cfg.step_gru,
         steps=steps,
+        bn_grad=cfg.bn_grad,
     )
 
 
@@ -198,6 +203,7 @@ def discriminator(cfg: ModelConfig) -> Discriminator:
         branch_widths=tuple(cfg.d_branch_widths),
         trunk_widths=tuple(cfg.d_trunk_widths),
         bn_momentum=cfg.bn_momentum,
+        bn_grad=cfg.bn_grad,
     )
 
 
@@ -434,7 +440,7 @@ def guarded_train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict
 
 # XLA options for every compiled training step. XLA:CPU's YNNPACK fusions off: its own
 # convolution and loop kernels ran the step faster on the 2-core CPU, and float32 sums in
-# them round differently (docs/model.md, "XLA options"; experiments/xla_flags.py). An
+# them round differently (docs/model.md, "XLA options"; experiments/step_variants.py). An
 # ``xla_cpu_*`` option is read by the CPU compiler alone.
 STEP_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
@@ -454,14 +460,14 @@ sweep_step_vmap = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnum
                           compiler_options=STEP_COMPILER_OPTIONS)
 
 
-@functools.partial(jax.jit, donate_argnums=0, compiler_options=STEP_COMPILER_OPTIONS)
-def member_step(state: TrainState, k: jax.Array, batch: dict) -> tuple[TrainState, dict]:
-    """``train_step`` on member ``k`` of a stacked sweep state, written back in place (the
-    state is donated; ``k`` is traced, so one compilation serves every member)."""
-    one = jax.tree.map(lambda x: jax.lax.dynamic_index_in_dim(x, k, keepdims=False), state)
-    new, m = train_step(one, batch)
-    state = jax.tree.map(lambda x, v: jax.lax.dynamic_update_index_in_dim(x, v, k, 0), state, new)
-    return state, m
+@functools.partial(jax.jit, static_argnums=1)
+def _unstack(state: TrainState, K: int) -> list[TrainState]:
+    return [jax.tree.map(lambda x, k=k: x[k], state) for k in range(K)]
+
+
+@jax.jit
+def _stack(trees: list):
+    return jax.tree.map(lambda *x: jnp.stack(x), *trees)
 
 
 SWEEP_STRATEGIES = ("vmap", "members")
@@ -471,18 +477,22 @@ def sweep_strategy(backend: str | None = None) -> str:
     """The faster way to step a sweep on ``backend`` (default: JAX's default backend).
 
     On a CPU the vmapped program runs at a fraction of K separate steps, and one member after
-    another inside one program (``lax.map``, or the members unrolled) is slower still, while K
-    calls of ``member_step`` are K single steps (experiments/results/model_bench.md). On an
-    accelerator one small model leaves the chip idle, which is what the vmap is for."""
+    another inside one program (``lax.map``, or the members unrolled) is slower still, so
+    ``"members"`` is K separate steps: the single step's own compiled program
+    (experiments/results/model_bench.md). On an accelerator one small model leaves the chip
+    idle, which is what the vmap is for."""
     return "members" if (backend or jax.default_backend()) == "cpu" else "vmap"
 
 
 def sweep_step(state: TrainState, batch: dict, strategy: str | None = None
                ) -> tuple[TrainState, dict]:
     """One ``train_step`` for every member of a stacked sweep state (``init_sweep``) on the
-    same batch; metrics with a leading ``[K]`` axis. The state is donated. ``strategy``:
-    ``"vmap"`` (one vmapped program) or ``"members"`` (``member_step`` for k = 0 .. K-1);
-    None picks ``sweep_strategy()``. Both give every member's ``train_step`` (tested)."""
+    same batch; metrics with a leading ``[K]`` axis. The state is consumed (the vmapped
+    program reuses its buffers; do not read it afterwards). ``strategy``: ``"vmap"`` (one
+    vmapped program) or ``"members"`` (the members taken apart, ``train_step_jit`` on each,
+    stacked again: the program a single run compiles, so K sequential steps and two copies of
+    the state); None picks ``sweep_strategy()``. Both give every member's ``train_step``
+    (tested)."""
     strategy = strategy or sweep_strategy()
     if strategy == "vmap":
         return sweep_step_vmap(state, batch)
@@ -490,11 +500,8 @@ def sweep_step(state: TrainState, batch: dict, strategy: str | None = None
         raise ValueError(f"sweep_step: strategy={strategy!r}; expected one of "
                          f"{SWEEP_STRATEGIES} or None")
     K = int(jax.tree.leaves(state.g_params)[0].shape[0])
-    ms = []
-    for k in range(K):
-        state, m = member_step(state, jnp.int32(k), batch)
-        ms.append(m)
-    return state, jax.tree.map(lambda *x: jnp.stack(x), *ms)
+    out = [train_step_jit(one, batch) for one in _unstack(state, K)]
+    return _stack([st for st, _ in out]), _stack([m for _, m in out])
 
 
 @jax.jit

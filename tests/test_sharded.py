@@ -127,6 +127,7 @@ TRAIN_SCRIPT = textwrap.dedent("""
         affine_steps: int = 0
         momentum: float = 0.9
         epsilon: float = 1e-5
+        grad: str = "analytic"
         @nn.compact
         def __call__(self, x, t, train):
             C, ns, na = x.shape[-1], self.stat_steps, self.affine_steps

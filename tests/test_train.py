@@ -1,5 +1,7 @@
 """The train step on the tiny preset: no retrace, learning sanity, and the vmapped sweep."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -84,8 +86,8 @@ def test_sweep_member_matches_single_run(batch):
         want = []
         for st in singles:
             st = f64(st)
-            for _ in range(2):
-                st, m = train.guarded_step_jit(st, b64)
+            for _ in range(2):  # the program the members strategy runs for each member
+                st, m = train.train_step_jit(st, b64)
             want.append((st, m))
         for strategy in train.SWEEP_STRATEGIES:  # the same members either way
             sweep = f64(sweep0())  # afresh: its integer leaves are not cast, so were donated
@@ -108,6 +110,30 @@ def test_sweep_member_matches_single_run(batch):
     with pytest.raises(ValueError, match="strategy='loop'"):
         train.sweep_step(sweep0(), batch, "loop")
     assert train.sweep_strategy("cpu") == "members" and train.sweep_strategy("gpu") == "vmap"
+
+
+def test_batchnorm_in_closed_form_is_the_same_step(batch):
+    """Two steps with BatchNorm's closed-form gradient (the default) and with JAX's derivative
+    of its forward (``bn_grad="autodiff"``, the step before the closed form existed): the same
+    losses, parameters, statistics and optimizer state, in float64 (the sweep test says why)."""
+    cfgs = (CFG, dataclasses.replace(CFG, bn_grad="autodiff"))
+    out = []
+    with jax.enable_x64(True):
+        b64 = train.astype(batch, np.float64)
+        for cfg in cfgs:
+            st = train.astype(train.init_state(jax.random.key(11), cfg), np.float64)
+            for _ in range(2):  # the analytic one is the sweep test's program
+                st, m = train.train_step_jit(st, b64)
+            out.append((st, m))
+    (a, ma), (r, mr) = out
+    pick = lambda s: (s.g_params, s.g_stats, s.d1_params, s.d1_stats,  # noqa: E731
+                      s.d2_params, s.d2_stats, s.g_opt, s.d1_opt, s.d2_opt)
+    for x, y in zip(jax.tree.leaves(pick(a)), jax.tree.leaves(pick(r)), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+    for name in train.GUARDED:
+        np.testing.assert_allclose(ma[name], mr[name], rtol=1e-9, err_msg=name)
+    assert not np.allclose(jax.tree.leaves(a.g_params)[0],  # the steps moved the params
+                           jax.tree.leaves(train.init_state(jax.random.key(11), CFG).g_params)[0])
 
 
 def test_an_explicit_key_drives_the_noise(batch):

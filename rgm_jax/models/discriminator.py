@@ -28,17 +28,21 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax.numpy as jnp
 
+from rgm_jax.models.batch_norm import batch_norm
+
 
 class GroupBatchNorm(nn.Module):
     """BatchNorm over x [G*B, ..., C] whose batch statistics are taken per group of B samples.
 
     Train mode: normalise each group with its own mean/variance (over B and the spatial axes)
     and update ``batch_stats`` (mean, var of shape [C]) with the groups' average. Eval mode:
-    use the running averages."""
+    use the running averages. The variance is ``mean((x - mean)^2)``; ``grad``: how train mode
+    is differentiated (``batch_norm.py``)."""
 
     groups: int = 1
     momentum: float = 0.9
     epsilon: float = 1e-5
+    grad: str = "analytic"
 
     @nn.compact
     def __call__(self, x, train: bool):
@@ -52,23 +56,15 @@ class GroupBatchNorm(nn.Module):
         scale = self.param("scale", nn.initializers.ones, (C,))
         bias = self.param("bias", nn.initializers.zeros, (C,))
         if train:
-            G = self.groups
-            xg = x.reshape((G, x.shape[0] // G) + x.shape[1:])
-            axes = tuple(range(1, xg.ndim - 1))
-            mean = xg.mean(axis=axes, keepdims=True)
-            var = jnp.mean(jnp.square(xg - mean), axis=axes, keepdims=True)
-            y = ((xg - mean) * jax_rsqrt(var + self.epsilon)).reshape(x.shape)
+            y, mean_GxC, var_GxC = batch_norm(x, scale, bias, self.groups, self.epsilon,
+                                              two_pass=True, grad=self.grad)
             if not self.is_initializing():
                 m = self.momentum
-                ra_mean.value = m * ra_mean.value + (1 - m) * mean.reshape(G, C).mean(0)
-                ra_var.value = m * ra_var.value + (1 - m) * var.reshape(G, C).mean(0)
-        else:
-            y = (x - chan(ra_mean.value)) * jax_rsqrt(chan(ra_var.value) + self.epsilon)
+                ra_mean.value = m * ra_mean.value + (1 - m) * mean_GxC.mean(0)
+                ra_var.value = m * ra_var.value + (1 - m) * var_GxC.mean(0)
+            return y
+        y = (x - chan(ra_mean.value)) * (1.0 / jnp.sqrt(chan(ra_var.value) + self.epsilon))
         return y * chan(scale) + chan(bias)
-
-
-def jax_rsqrt(x):
-    return 1.0 / jnp.sqrt(x)
 
 
 class CBLR(nn.Module):
@@ -78,6 +74,7 @@ class CBLR(nn.Module):
     stride: int = 2
     groups: int = 1
     bn_momentum: float = 0.9
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, x, train: bool):
@@ -85,7 +82,7 @@ class CBLR(nn.Module):
         x = nn.Conv(
             self.features, (k, k), strides=(self.stride,) * 2, padding="SAME", use_bias=False
         )(x)
-        x = GroupBatchNorm(self.groups, self.bn_momentum)(x, train)
+        x = GroupBatchNorm(self.groups, self.bn_momentum, grad=self.bn_grad)(x, train)
         return nn.leaky_relu(x, 0.2)
 
 
@@ -117,6 +114,7 @@ class Discriminator(nn.Module):
     branch_widths: Sequence[int] = (8, 16)
     trunk_widths: Sequence[int] = (16, 32)
     bn_momentum: float = 0.9
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, h, cond, groups: int = 1, train: bool = True):
@@ -124,7 +122,7 @@ class Discriminator(nn.Module):
         assert N % groups == 0, (h.shape, groups)
         assert cond.shape[0] in (N, N // groups), (h.shape, cond.shape, groups)
         shared = cond.shape[0] != N
-        kw = dict(bn_momentum=self.bn_momentum)
+        kw = dict(bn_momentum=self.bn_momentum, bn_grad=self.bn_grad)
 
         def branch(x, name, groups):
             for j, w in enumerate(self.branch_widths):

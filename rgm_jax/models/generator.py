@@ -50,7 +50,9 @@ class CBR(nn.Module):
 
     ``stat_steps`` / ``weight_steps`` > 0 give the BatchNorm statistics / the conv kernel and
     BatchNorm affine one row per recurrence step (``per_step.py``); with both 0 this is plain
-    ``nn.Conv`` + ``nn.BatchNorm``, the layout of checkpoints made before those existed."""
+    ``nn.Conv`` + ``nn.BatchNorm``, the layout of checkpoints made before those existed.
+    ``bn_grad``: how ``StepBatchNorm``'s train mode is differentiated (``batch_norm.py``;
+    ``nn.BatchNorm`` is JAX's derivative)."""
 
     features: int
     kernel: int = 3
@@ -59,6 +61,7 @@ class CBR(nn.Module):
     bn_momentum: float = 0.9
     stat_steps: int = 0
     weight_steps: int = 0
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, x, train: bool, t=0):
@@ -75,8 +78,8 @@ class CBR(nn.Module):
             )(x)
         if self.stat_steps or self.weight_steps:
             x = StepBatchNorm(self.stat_steps, self.weight_steps, self.bn_momentum,
-                              name="BatchNorm_0")(x, t, train)
-        else:
+                              grad=self.bn_grad, name="BatchNorm_0")(x, t, train)
+        else:  # flax's own, so that old checkpoints give the same outputs to the bit
             x = nn.BatchNorm(use_running_average=not train, momentum=self.bn_momentum)(x)
         return nn.relu(x) if self.relu else x
 
@@ -90,6 +93,7 @@ class ConvGRU(nn.Module):
     bn_momentum: float = 0.9
     stat_steps: int = 0
     weight_steps: int = 0
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, x, h, train: bool, t=0):
@@ -100,7 +104,7 @@ class ConvGRU(nn.Module):
             gates = nn.Conv(2 * self.features, (3, 3), padding="SAME", name="gates")(xh)
         z, r = jnp.split(nn.sigmoid(gates), 2, axis=-1)
         cand = CBR(self.features, bn_momentum=self.bn_momentum, stat_steps=self.stat_steps,
-                   weight_steps=self.weight_steps, name="candidate")(
+                   weight_steps=self.weight_steps, bn_grad=self.bn_grad, name="candidate")(
             jnp.concatenate([x, r * h], axis=-1), train, t
         )
         return (1.0 - z) * h + z * cand
@@ -110,10 +114,11 @@ class ResBlock(nn.Module):
     features: int
     bn_momentum: float = 0.9
     stat_steps: int = 0
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, x, train: bool, t=0):
-        kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps)
+        kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps, bn_grad=self.bn_grad)
         y = CBR(self.features, **kw)(x, train, t)
         y = CBR(self.features, relu=False, **kw)(y, train, t)
         return nn.relu(x + y)
@@ -136,11 +141,12 @@ class HorizontalStep(nn.Module):
     train: bool
     stat_steps: int = 0
     gru_steps: int = 0
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, carry, state_q, map_m, i):
         g1, g2, x = carry
-        kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps)
+        kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps, bn_grad=self.bn_grad)
         t = self.train
         f = jnp.concatenate(
             [
@@ -189,6 +195,7 @@ class Generator(nn.Module):
     step_stats: bool = False
     step_gru: bool = False
     steps: int | None = None
+    bn_grad: str = "analytic"
 
     @nn.compact
     def __call__(self, state_q, map_m, z, train: bool = True):
@@ -220,6 +227,7 @@ class Generator(nn.Module):
             train,
             self.T if self.step_stats else 0,
             self.T if self.step_gru else 0,
+            self.bn_grad,
             name="step",
         )
         _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m,

@@ -19,6 +19,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from rgm_jax.models.batch_norm import batch_norm
+
 
 def _row(v, n: int, t):
     """Row ``min(t, n - 1)`` of a per-step variable, or the variable itself when shared."""
@@ -43,12 +45,14 @@ class StepBatchNorm(nn.Module):
     and bias (0: shared). Train mode normalises with the batch's statistics and moves row t
     of the running averages towards them; eval mode normalises with row t. The arithmetic is
     ``nn.BatchNorm``'s (biased variance, ``mean(x^2) - mean(x)^2``, epsilon 1e-5), so with
-    both counts 0 it matches ``nn.BatchNorm`` (tested)."""
+    both counts 0 it matches ``nn.BatchNorm`` (tested). ``grad``: how train mode is
+    differentiated (``batch_norm.py``)."""
 
     stat_steps: int = 0
     affine_steps: int = 0
     momentum: float = 0.9
     epsilon: float = 1e-5
+    grad: str = "analytic"
 
     @nn.compact
     def __call__(self, x, t, train: bool):
@@ -65,10 +69,7 @@ class StepBatchNorm(nn.Module):
         scale = _row(self.param("scale", nn.initializers.ones, aff_shape), na, t)
         bias = _row(self.param("bias", nn.initializers.zeros, aff_shape), na, t)
         if train:
-            xf = x.astype(jnp.promote_types(jnp.float32, x.dtype))  # float64 stays float64
-            axes = tuple(range(x.ndim - 1))
-            mean = xf.mean(axes)
-            var = jnp.maximum(jnp.square(xf).mean(axes) - jnp.square(mean), 0.0)
+            y, mean_1xC, var_1xC = batch_norm(x, scale, bias, eps=self.epsilon, grad=self.grad)
             if not self.is_initializing():
                 m = self.momentum
 
@@ -78,10 +79,10 @@ class StepBatchNorm(nn.Module):
                     i = jnp.minimum(t, ns - 1)
                     return ra.at[i].set(m * ra[i] + (1 - m) * v)
 
-                ra_mean.value = move(ra_mean.value, mean)
-                ra_var.value = move(ra_var.value, var)
-        else:
-            mean, var = _row(ra_mean.value, ns, t), _row(ra_var.value, ns, t)
+                ra_mean.value = move(ra_mean.value, mean_1xC[0])
+                ra_var.value = move(ra_var.value, var_1xC[0])
+            return y
+        mean, var = _row(ra_mean.value, ns, t), _row(ra_var.value, ns, t)
         y = (x - chan(mean)) * jax.lax.rsqrt(chan(var) + self.epsilon)
         return y * chan(scale) + chan(bias)
 
