@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import types
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -144,6 +145,7 @@ class Background:
         self._root = None
         self._closed = False
         self._lock = threading.Lock()
+        self.seconds = {}  # job name -> wall seconds, for the session's summary
 
     def submit(self, job):
         if job not in self._futures:
@@ -155,8 +157,15 @@ class Background:
             ctx = types.SimpleNamespace(tmp=tmp, popen=self._popen, kill_when=self._kill_when,
                                         run_blocks=self._run_blocks,
                                         fake_dataset=write_fake_dataset)
-            self._futures[job] = self._pool.submit(job, ctx)
+            self._futures[job] = self._pool.submit(self._timed, job, ctx)
         return self._futures[job]
+
+    def _timed(self, job, ctx):
+        t = time.monotonic()
+        try:
+            return job(ctx)
+        finally:
+            self.seconds[job.__name__] = time.monotonic() - t
 
     def result(self, job):
         return self.submit(job).result()
@@ -268,6 +277,11 @@ MAPS = {"most": 0, "releases": 0}
 
 
 def pytest_terminal_summary(terminalreporter):
+    if BACKGROUND.seconds:  # what the second core spent, beside the in-process tests
+        jobs = sorted(BACKGROUND.seconds.items(), key=lambda kv: -kv[1])
+        terminalreporter.write_line(
+            f"background jobs: {sum(BACKGROUND.seconds.values()):.0f} s in all; "
+            + ", ".join(f"{n} {s:.0f} s" for n, s in jobs))
     if MAPS["most"]:
         terminalreporter.write_line(
             f"memory mappings: at most {MAPS['most']} after a test; compiled programs released "

@@ -131,9 +131,10 @@ def test_same_key_same_result_different_key_different_tree(rrt_star_runs):
 
 def test_chunking_does_not_change_results():
     keys = jax.random.split(jax.random.key(4), len(OCC))
-    small = CFG.replace(iterations=300)
+    small = CFG.replace(iterations=300)  # default chunk: all 4 rows at once (the program the
+    # next tests compile too)
     a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small.replace(chunk=1)))
-    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small.replace(chunk=4)))
+    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small))
     np.testing.assert_allclose(a.cost_curve, b.cost_curve, rtol=1e-5)
     np.testing.assert_array_equal(a.first_iter, b.first_iter)
     np.testing.assert_array_equal(a.nodes, b.nodes)
