@@ -478,7 +478,7 @@ def sweep_strategy(backend: str | None = None) -> str:
 
     On a CPU the vmapped program runs at a fraction of K separate steps, and one member after
     another inside one program (``lax.map``, or the members unrolled) is slower still, so
-    ``"members"`` is K separate steps: the single step's own compiled program
+    ``"members"`` is K separate steps of ``train_step_jit``'s program
     (experiments/results/model_bench.md). On an accelerator one small model leaves the chip
     idle, which is what the vmap is for."""
     return "members" if (backend or jax.default_backend()) == "cpu" else "vmap"
@@ -490,8 +490,8 @@ def sweep_step(state: TrainState, batch: dict, strategy: str | None = None
     same batch; metrics with a leading ``[K]`` axis. The state is consumed (the vmapped
     program reuses its buffers; do not read it afterwards). ``strategy``: ``"vmap"`` (one
     vmapped program) or ``"members"`` (the members taken apart, ``train_step_jit`` on each,
-    stacked again: the program a single run compiles, so K sequential steps and two copies of
-    the state); None picks ``sweep_strategy()``. Both give every member's ``train_step``
+    stacked again: K sequential steps of the single-step program and two copies of the
+    state); None picks ``sweep_strategy()``. Both give every member's ``train_step``
     (tested)."""
     strategy = strategy or sweep_strategy()
     if strategy == "vmap":
@@ -500,8 +500,7 @@ def sweep_step(state: TrainState, batch: dict, strategy: str | None = None
         raise ValueError(f"sweep_step: strategy={strategy!r}; expected one of "
                          f"{SWEEP_STRATEGIES} or None")
     K = int(jax.tree.leaves(state.g_params)[0].shape[0])
-    out = [train_step_jit(one, batch) for one in _unstack(state, K)]
-    return _stack([st for st, _ in out]), _stack([m for _, m in out])
+    return _stack([train_step_jit(one, batch) for one in _unstack(state, K)])
 
 
 @jax.jit
