@@ -136,9 +136,8 @@ def time_sweep_strategies(cfg, batch, K: int, steps: int):
     hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
     init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
     by = {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps)}
-    sweep = init()
-    seq = [jax.tree.map(lambda x, k=k: x[k], sweep) for k in range(K)]
-    sweep = init()  # the members were copies; a fresh stack for the strategy
+    sweep = init()  # stepped by the members strategy, which leaves its input to be dropped
+    seq = [jax.tree.map(lambda x, k=k: x[k], sweep) for k in range(K)]  # copies of the members
     ts = {"members": [], "sequential": []}
     for _ in range(steps + 1):  # the first of each compiles or warms up
         t = time.perf_counter()

@@ -178,7 +178,7 @@ SECTIONS = [
     ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [],
      "With the PyTorch peer (`experiments/torch_peer.py`) where torch is installed."),
     ("The train step against variants that undo one of its choices",
-     "python experiments/step_variants.py", "step_variants.md", [],
+     "python experiments/step_variants.py --rounds 7", "step_variants.md", [],
      "The step as `train.py` compiles it against XLA's defaults and against JAX's own "
      "derivative of BatchNorm (docs/model.md, \"XLA options\" and \"BatchNorm's gradient\")."),
     ("Where the train step's time goes", "python experiments/profile_step.py",

@@ -74,10 +74,6 @@ def _normalize(x, scale_C, bias_C, groups, eps, two_pass):
     return _forward(x, scale_C, bias_C, groups, eps, two_pass)[0]
 
 
-def _normalize_fwd(x, scale_C, bias_C, groups, eps, two_pass):
-    return _forward(x, scale_C, bias_C, groups, eps, two_pass)
-
-
 def _normalize_bwd(groups, eps, two_pass, res, cts):
     dy = cts[0]  # the statistics' cotangents are zero: batch_norm stops their gradient
     x, mean, rstd, scale_C = res
@@ -92,4 +88,4 @@ def _normalize_bwd(groups, eps, two_pass, res, cts):
             s_dy.sum(0).astype(scale_C.dtype))
 
 
-_normalize.defvjp(_normalize_fwd, _normalize_bwd)
+_normalize.defvjp(_forward, _normalize_bwd)
