@@ -31,6 +31,7 @@ RESULTS = Path(__file__).parent / "results"
 VARIANTS = {
     "autodiff BatchNorm": ({"bn_grad": "autodiff"}, None),
     "XLA defaults": ({}, {}),
+    "direct stride-2 convs": ({"d_conv": "direct"}, None),
 }
 SHIPPED = "shipped"
 

@@ -42,6 +42,7 @@ from flax import struct
 from rgm_jax import losses
 from rgm_jax.models import Discriminator, Generator, sample_noise
 from rgm_jax.models.batch_norm import GRADS as BN_GRADS
+from rgm_jax.models.space_to_depth import MODES as D_CONVS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +64,7 @@ class ModelConfig:
     step_gru: bool = False  # GRU weights per recurrence step (the paper's figure)
     T_infer: int | None = None  # steps run at inference (None: T); steps past T reuse step T's
     bn_grad: str = "analytic"  # BatchNorm's gradient: closed form, or "autodiff" (the same math)
+    d_conv: str = "space_to_depth"  # D's stride-2 convs folded, or "direct" (the same math)
 
     def __post_init__(self):
         for f in ("T", "size"):
@@ -71,6 +73,8 @@ class ModelConfig:
                 raise ValueError(f"ModelConfig.{f}={v!r}: must be a positive int")
         if self.bn_grad not in BN_GRADS:
             raise ValueError(f"ModelConfig.bn_grad={self.bn_grad!r}: expected one of {BN_GRADS}")
+        if self.d_conv not in D_CONVS:
+            raise ValueError(f"ModelConfig.d_conv={self.d_conv!r}: expected one of {D_CONVS}")
         if self.T_infer is not None and (not isinstance(self.T_infer, int)
                                          or self.T_infer < self.T):
             raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
@@ -204,6 +208,7 @@ def discriminator(cfg: ModelConfig) -> Discriminator:
         trunk_widths=tuple(cfg.d_trunk_widths),
         bn_momentum=cfg.bn_momentum,
         bn_grad=cfg.bn_grad,
+        conv=cfg.d_conv,
     )
 
 

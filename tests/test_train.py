@@ -12,6 +12,9 @@ from rgm_jax import train
 CFG = train.PRESETS["tiny"]
 B = 4
 S = CFG.size
+# For programs a test compiles for itself alone: LLVM unoptimised compiles the tiny step
+# faster and runs it slower, which a few steps do not notice
+UNOPTIMISED = {**train.step_compiler_options(), "xla_backend_optimization_level": 0}
 
 
 @pytest.fixture(scope="module")
@@ -117,13 +120,16 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
     of its forward (``bn_grad="autodiff"``, the step before the closed form existed): the same
     losses, parameters, statistics and optimizer state, in float64 (the sweep test says why)."""
     cfgs = (CFG, dataclasses.replace(CFG, bn_grad="autodiff"))
+    # the analytic step is the sweep test's program; the reference compiles unoptimised, which
+    # changes float64 results far below the tolerance
+    steps = (train.train_step_jit, jax.jit(train.train_step, compiler_options=UNOPTIMISED))
     out = []
     with jax.enable_x64(True):
         b64 = train.astype(batch, np.float64)
-        for cfg in cfgs:
+        for cfg, step in zip(cfgs, steps, strict=True):
             st = train.astype(train.init_state(jax.random.key(11), cfg), np.float64)
-            for _ in range(2):  # the analytic one is the sweep test's program
-                st, m = train.train_step_jit(st, b64)
+            for _ in range(2):
+                st, m = step(st, b64)
             out.append((st, m))
     (a, ma), (r, mr) = out
     pick = lambda s: (s.g_params, s.g_stats, s.d1_params, s.d1_stats,  # noqa: E731
@@ -138,7 +144,7 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
 
 def test_an_explicit_key_drives_the_noise(batch):
     st = train.init_state(jax.random.key(3), CFG)
-    step = jax.jit(train.train_step)
+    step = jax.jit(train.train_step, compiler_options=UNOPTIMISED)  # a program of its own
     a, _ = step(st, batch, jax.random.key(5))
     b, _ = step(st, batch, jax.random.key(5))
     c, _ = step(st, batch, jax.random.key(6))

@@ -29,6 +29,8 @@ import flax.linen as nn
 import jax.numpy as jnp
 
 from rgm_jax.models.batch_norm import batch_norm
+from rgm_jax.models.space_to_depth import MODES as S2D_MODES
+from rgm_jax.models.space_to_depth import Conv4x4S2
 
 
 class GroupBatchNorm(nn.Module):
@@ -68,20 +70,30 @@ class GroupBatchNorm(nn.Module):
 
 
 class CBLR(nn.Module):
-    """conv (4x4, stride 2 by default) -> GroupBatchNorm -> LeakyReLU(0.2)."""
+    """conv (4x4, stride 2 by default) -> GroupBatchNorm -> LeakyReLU(0.2).
+
+    ``conv``: how a 4x4 stride-2 conv with more than one input channel is computed
+    (``space_to_depth.py``: folded into a stride-1 conv, or ``"direct"``); the same parameter
+    and function either way. A one-channel input (the heuristic, the map) stays direct: its
+    folded form measured slower."""
 
     features: int
     stride: int = 2
     groups: int = 1
     bn_momentum: float = 0.9
     bn_grad: str = "analytic"
+    conv: str = "space_to_depth"
 
     @nn.compact
     def __call__(self, x, train: bool):
-        k = 4 if self.stride == 2 else 3
-        x = nn.Conv(
-            self.features, (k, k), strides=(self.stride,) * 2, padding="SAME", use_bias=False
-        )(x)
+        if self.conv not in S2D_MODES:
+            raise ValueError(f"CBLR: conv={self.conv!r}; expected one of {S2D_MODES}")
+        if self.stride == 2 and self.conv == "space_to_depth" and x.shape[-1] > 1:
+            x = Conv4x4S2(self.features, name="Conv_0")(x)
+        else:
+            k = 4 if self.stride == 2 else 3
+            x = nn.Conv(self.features, (k, k), strides=(self.stride,) * 2, padding="SAME",
+                        use_bias=False, name="Conv_0")(x)
         x = GroupBatchNorm(self.groups, self.bn_momentum, grad=self.bn_grad)(x, train)
         return nn.leaky_relu(x, 0.2)
 
@@ -115,6 +127,7 @@ class Discriminator(nn.Module):
     trunk_widths: Sequence[int] = (16, 32)
     bn_momentum: float = 0.9
     bn_grad: str = "analytic"
+    conv: str = "space_to_depth"  # CBLR's
 
     @nn.compact
     def __call__(self, h, cond, groups: int = 1, train: bool = True):
@@ -122,7 +135,7 @@ class Discriminator(nn.Module):
         assert N % groups == 0, (h.shape, groups)
         assert cond.shape[0] in (N, N // groups), (h.shape, cond.shape, groups)
         shared = cond.shape[0] != N
-        kw = dict(bn_momentum=self.bn_momentum, bn_grad=self.bn_grad)
+        kw = dict(bn_momentum=self.bn_momentum, bn_grad=self.bn_grad, conv=self.conv)
 
         def branch(x, name, groups):
             for j, w in enumerate(self.branch_widths):
