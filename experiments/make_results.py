@@ -22,6 +22,9 @@ SECTIONS = [
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
      "(iterations to the first solution and to within 5 % of the exact optimum), beside the "
      "oracle (HRRT* with the ground truth) and Informed RRT*."),
+    ("The `small` v2 goals on the test split", "python experiments/goals_small.py",
+     "goals_small.md", [],
+     "The issue's goals beside the table above, read from its `eval.json` (nothing rerun)."),
     ("The same model and problems at heuristic_prob 0.3 (the earlier default)",
      "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
      "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.3 --out "
@@ -179,8 +182,12 @@ SECTIONS = [
      "With the PyTorch peer (`experiments/torch_peer.py`) where torch is installed."),
     ("The train step against variants that undo one of its choices",
      "python experiments/step_variants.py --rounds 7", "step_variants.md", [],
-     "The step as `train.py` compiles it against XLA's defaults and against JAX's own "
-     "derivative of BatchNorm (docs/model.md, \"XLA options\" and \"BatchNorm's gradient\")."),
+     "The step as `train.py` compiles it against XLA's defaults, JAX's own derivative of "
+     "BatchNorm and the discriminators' stride-2 convolutions unfolded (docs/model.md, \"XLA "
+     "options\", \"BatchNorm's gradient\" and \"Stride-2 convolutions\")."),
+    ("The train step's parts against PyTorch", "python experiments/step_parts.py",
+     "step_parts.md", [], "Whole networks timed in both frameworks side by side, where the "
+     "thunk profile below undercounts the convolutions (docs/model.md)."),
     ("Where the train step's time goes", "python experiments/profile_step.py",
      "profile_step.md", [], "Every XLA:CPU thunk of the profiled steps, matched to the HLO "
      "instruction and the layer it came from (docs/model.md)."),
