@@ -46,6 +46,17 @@ def test_bad_shapes_are_named():
         dataclasses.replace(train.PRESETS["tiny"], d_conv="folded")
 
 
+def test_an_odd_sized_input_stays_direct():
+    """The fold covers even sizes; a CBLR given an odd-sized map convolves it directly, with
+    the same parameter, rather than failing."""
+    x = jnp.asarray(np.random.default_rng(1).normal(size=(2, 5, 6, 3)), jnp.float32)
+    blocks = [CBLR(4, conv=c) for c in ("space_to_depth", "direct")]
+    v = blocks[1].init(jax.random.key(0), x, True)
+    (a, _), (b, _) = (m.apply(v, x, True, mutable=["batch_stats"]) for m in blocks)
+    assert a.shape == (2, 3, 3, 4)
+    np.testing.assert_array_equal(a, b)
+
+
 def test_discriminator_is_the_same_function_either_way():
     """The tiny discriminator with folded and with direct stride-2 convs: the same parameters
     from the same key (so checkpoints load either way), the same logits, and the same

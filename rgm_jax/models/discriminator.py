@@ -75,7 +75,8 @@ class CBLR(nn.Module):
     ``conv``: how a 4x4 stride-2 conv with more than one input channel is computed
     (``space_to_depth.py``: folded into a stride-1 conv, or ``"direct"``); the same parameter
     and function either way. A one-channel input (the heuristic, the map) stays direct: its
-    folded form measured slower."""
+    folded form measured slower. An odd-sized input stays direct too: the fold needs even
+    sizes."""
 
     features: int
     stride: int = 2
@@ -88,7 +89,8 @@ class CBLR(nn.Module):
     def __call__(self, x, train: bool):
         if self.conv not in S2D_MODES:
             raise ValueError(f"CBLR: conv={self.conv!r}; expected one of {S2D_MODES}")
-        if self.stride == 2 and self.conv == "space_to_depth" and x.shape[-1] > 1:
+        even = x.shape[1] % 2 == 0 and x.shape[2] % 2 == 0
+        if self.stride == 2 and self.conv == "space_to_depth" and x.shape[-1] > 1 and even:
             x = Conv4x4S2(self.features, name="Conv_0")(x)
         else:
             k = 4 if self.stride == 2 else 3
