@@ -126,9 +126,11 @@ def time_sweep_strategies(cfg, batch, K: int, steps: int):
     """A K-member sweep (learning rates ``1e-4 * 2**k``) stepped by each strategy of
     ``train.sweep_step``, each from a fresh stacked state, and the same K members stepped one
     after another by ``train.train_step_jit`` as K separate states (the baseline). The members
-    strategy and the baseline alternate step by step, so the machine's drift hits both alike.
-    Returns (the stacked hypers, strategy or ``"sequential"`` -> a dict with ``step_s``, the
-    median seconds to step all K members once)."""
+    strategy (``train.sweep_workers(K)`` threads, and one: the members one after another, the
+    threads' share shown apart) and the baseline alternate step by step, so the machine's
+    drift hits them alike. Returns (the stacked hypers, strategy, ``"members_1_worker"`` or
+    ``"sequential"`` -> a dict with ``step_s``, the median seconds to step all K members once;
+    ``"members"`` also with its ``workers``)."""
     import jax
 
     from rgm_jax import train
@@ -136,20 +138,24 @@ def time_sweep_strategies(cfg, batch, K: int, steps: int):
     hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
     init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
     by = {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps)}
-    sweep = init()  # stepped by the members strategy, which leaves its input to be dropped
-    seq = [jax.tree.map(lambda x, k=k: x[k], sweep) for k in range(K)]  # copies of the members
-    ts = {"members": [], "sequential": []}
+    first = init()
+    seq = [jax.tree.map(lambda x, k=k: x[k], first) for k in range(K)]  # copies of the members
+    runs = {"members": [init(), None], "members_1_worker": [init(), 1]}
+    ts = {"members": [], "members_1_worker": [], "sequential": []}
     for _ in range(steps + 1):  # the first of each compiles or warms up
-        t = time.perf_counter()
-        sweep, m = train.sweep_step(sweep, batch, "members")
-        jax.block_until_ready((sweep, m))
-        ts["members"].append(time.perf_counter() - t)
+        for name, (sweep, workers) in runs.items():
+            t = time.perf_counter()
+            sweep, m = train.sweep_step(sweep, batch, "members", workers=workers)
+            jax.block_until_ready((sweep, m))
+            ts[name].append(time.perf_counter() - t)
+            runs[name][0] = sweep
         t = time.perf_counter()
         seq = [train.train_step_jit(st, batch)[0] for st in seq]
         jax.block_until_ready(seq)
         ts["sequential"].append(time.perf_counter() - t)
     for k, v in ts.items():
         by[k] = dict(warmup_step_s=v[0], step_s=float(np.median(v[1:])))
+    by["members"]["workers"] = train.sweep_workers(K)
     return hypers, by
 
 
@@ -267,8 +273,11 @@ def write_md(path: Path, d: dict) -> None:
     for r in rows:
         p, sw = r["params"], r["sweep"]
         ok = sw["status"] == "ok"
+        who = sw.get("strategy", "vmap")
+        if who == "members" and "workers" in sw:
+            who += f", {sw['workers']} threads"
         sweep = (f"{sw['samples_per_s']:.3g} | {sw['sweep_over_sequential']:.2f}x "
-                 f"({sw.get('strategy', 'vmap')})") if ok else None
+                 f"({who})") if ok else None
         lines.append(
             f"| {r['preset']} | {p['g']:,} / {p['d1']:,} / {p['d2']:,} "
             f"| {_f(r['flops_per_step'], '{:.3f}', 1e-9)} | {r['compile']['total_s']:.1f} "

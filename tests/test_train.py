@@ -71,7 +71,13 @@ def test_sweep_member_matches_single_run(batch):
     # program sum in different orders, which float32 amplifies through the gradients'
     # cancellations and Adam's normalised step into differences of a good part of the learning
     # rate; in float64 summation order stays far below 1e-9, so that passes any order and fails
-    # any other computation (docs/model.md, "Equivalence tests run in float64").
+    # any other computation (docs/model.md, "Equivalence tests run in float64"). The member
+    # strategy runs the single step's own program, so its members must be equal bit for bit:
+    # on two threads (x64 set globally, which the threads see), in this thread (one worker),
+    # and under ``jax.enable_x64``, a per-thread setting a worker thread would not see, so
+    # ``sweep_step`` must keep the members in this thread (a thread would trace the step
+    # without it, and fail on the float64 inputs). Two steps each: the second takes the
+    # members the first kept.
     hypers = [
         train.Hyper(lr_g=1e-3, pixel_weight=1.0),
         train.Hyper(lr_g=2e-4, lr_d1=5e-4, real_target=1.0, clip=0.05),
@@ -80,7 +86,9 @@ def test_sweep_member_matches_single_run(batch):
     key = jax.random.key(7)
     # initialised in float32, as every run is, then cast: the float32 init is compiled once for
     # the suite, an init traced with x64 on would be another program
-    sweep0 = lambda: train.init_sweep(key, CFG, train.Hyper.stack(hypers))  # noqa: E731
+    ways = [("vmap", None, "context"), ("members", 2, "global"), ("members", 1, "context"),
+            ("members", None, "context")]
+    sweeps = [train.init_sweep(key, CFG, train.Hyper.stack(hypers)) for _ in ways]
     singles = [train.init_state(k, CFG, hp)
                for k, hp in zip(jax.random.split(key, 3), hypers, strict=True)]
     with jax.enable_x64(True):
@@ -92,11 +100,26 @@ def test_sweep_member_matches_single_run(batch):
             for _ in range(2):  # the program the members strategy runs for each member
                 st, m = train.train_step_jit(st, b64)
             want.append((st, m))
-        for strategy in train.SWEEP_STRATEGIES:  # the same members either way
-            sweep = f64(sweep0())  # afresh: its integer leaves are not cast, so were donated
-            for _ in range(2):
-                sweep, sm = train.sweep_step(sweep, b64, strategy)
-            assert sm["g_loss"].shape == (3,) and sm["g_loss"].dtype == jnp.float64
+        assert not train._threads_trace_as_the_caller()
+    x64 = jax.config.jax_enable_x64
+    for (strategy, workers, mode), sweep in zip(ways, sweeps, strict=True):
+        how = f"{strategy}, workers={workers}, x64 {mode}"
+        if mode == "global":
+            jax.config.update("jax_enable_x64", True)
+        try:
+            with jax.enable_x64(True):
+                sweep = f64(sweep)
+                if mode == "global":
+                    assert train._threads_trace_as_the_caller()
+                for _ in range(2):
+                    sweep, sm = train.sweep_step(sweep, b64, strategy, workers=workers)
+        finally:
+            jax.config.update("jax_enable_x64", x64)
+        with jax.enable_x64(True):  # indexing the members stays in float64
+            assert sm["g_loss"].shape == (3,) and sm["g_loss"].dtype == jnp.float64, how
+            check = (np.testing.assert_array_equal if strategy == "members" else
+                     lambda a, b, err_msg: np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12,
+                                                                      err_msg=err_msg))
             for k, (st, m) in enumerate(want):
                 member = jax.tree.map(lambda x, k=k: x[k], sweep)
                 for a, b in zip(
@@ -106,13 +129,17 @@ def test_sweep_member_matches_single_run(batch):
                                      member.g_stats, member.g_opt, member.step)),
                     strict=True,
                 ):
-                    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=strategy)
+                    check(a, b, err_msg=how)
                 for name in train.GUARDED:
-                    np.testing.assert_allclose(m[name], sm[name][k], rtol=1e-9,
-                                               err_msg=f"{strategy}: {name}")
+                    check(m[name], sm[name][k], err_msg=f"{how}: {name}")
+    fresh = train.init_sweep(key, CFG, train.Hyper.stack(hypers))
     with pytest.raises(ValueError, match="strategy='loop'"):
-        train.sweep_step(sweep0(), batch, "loop")
+        train.sweep_step(fresh, batch, "loop")
+    for strategy, workers in (("members", 0), ("vmap", 2)):
+        with pytest.raises(ValueError, match=f"workers={workers}"):
+            train.sweep_step(fresh, batch, strategy, workers=workers)
     assert train.sweep_strategy("cpu") == "members" and train.sweep_strategy("gpu") == "vmap"
+    assert train.sweep_workers(1) == 1 and 1 <= train.sweep_workers(64) <= 64
 
 
 def test_batchnorm_in_closed_form_is_the_same_step(batch):
