@@ -39,6 +39,7 @@ _EXPORTS = {
     "recompute_stats": ("rgm_jax.train", "recompute_stats"),
     "sweep_step": ("rgm_jax.train", "sweep_step"),
     "sweep_strategy": ("rgm_jax.train", "sweep_strategy"),
+    "sweep_workers": ("rgm_jax.train", "sweep_workers"),
     "RunConfig": ("rgm_jax.train_loop", "RunConfig"),
     "RUN_PRESETS": ("rgm_jax.train_loop", "RUN_PRESETS"),
     "fit": ("rgm_jax.train_loop", "fit"),
