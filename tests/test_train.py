@@ -120,15 +120,13 @@ def test_sweep_member_matches_single_run(batch):
             check = (np.testing.assert_array_equal if strategy == "members" else
                      lambda a, b, err_msg: np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12,
                                                                       err_msg=err_msg))
+            def compared(s):  # on the host: indexing there dispatches nothing
+                return jax.device_get(jax.tree.leaves(
+                    (s.g_params, s.d1_params, s.d2_params, s.g_stats, s.g_opt, s.step)))
+
+            stacked = compared(sweep)
             for k, (st, m) in enumerate(want):
-                member = jax.tree.map(lambda x, k=k: x[k], sweep)
-                for a, b in zip(
-                    jax.tree.leaves((st.g_params, st.d1_params, st.d2_params, st.g_stats,
-                                     st.g_opt, st.step)),
-                    jax.tree.leaves((member.g_params, member.d1_params, member.d2_params,
-                                     member.g_stats, member.g_opt, member.step)),
-                    strict=True,
-                ):
+                for a, b in zip(compared(st), [x[k] for x in stacked], strict=True):
                     check(a, b, err_msg=how)
                 for name in train.GUARDED:
                     check(m[name], sm[name][k], err_msg=f"{how}: {name}")
