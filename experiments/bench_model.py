@@ -138,9 +138,9 @@ def time_sweep_strategies(cfg, batch, K: int, steps: int):
     hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
     init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
     by = {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps)}
-    first = init()
+    first = init()  # stepped by the members strategy, which does not donate its stacked input
     seq = [jax.tree.map(lambda x, k=k: x[k], first) for k in range(K)]  # copies of the members
-    runs = {"members": [init(), None], "members_1_worker": [init(), 1]}
+    runs = {"members": [first, None], "members_1_worker": [init(), 1]}
     ts = {"members": [], "members_1_worker": [], "sequential": []}
     for _ in range(steps + 1):  # the first of each compiles or warms up
         for name, (sweep, workers) in runs.items():
