@@ -1,8 +1,9 @@
 """One short run that says what an accelerator does with this project: the planner's throughput
 from B = 64 to 4096 problems, the three presets' train steps and K = 4 sweeps, a 200-step
-`paper` training run on synthetic data, and each preset's step with the discriminators'
-stride-2 convolutions direct (``ModelConfig.d_conv="direct"``) against the folded ones it ships
-with, which were measured faster on a CPU only. Sized for at most 8 minutes on one GPU; each part is
+`paper` training run on synthetic data, and each preset's step as shipped against its
+convolution forms that were measured faster on a CPU only, each undone: the discriminators'
+stride-2 convolutions direct (``ModelConfig.d_conv="direct"``) instead of folded, and the
+generator's stride-2 and resize convolutions direct (``g_conv="direct"``) instead of by phases. Sized for at most 8 minutes on one GPU; each part is
 skipped once the time budget is spent (and says so), and the results are written after every
 part, so a run cut short keeps what it measured.
 
@@ -124,10 +125,15 @@ def training_part(p: dict) -> dict:
                 samples_per_s=n * p["batch"] / (t2 - t1) if n else None, finite=finite)
 
 
-def conv_fold_part(p: dict) -> dict:
-    """Per preset: the step with ``d_conv="direct"`` and with the default fold, timed
-    alternately (each compiled first), and the fold's speed over direct (above 1: the fold
-    pays on this device)."""
+# the forms of the step's convolutions that were measured faster on a CPU only, each undone
+CONV_FORMS = {"d_conv": ("direct D stride-2", "direct"), "g_conv": ("direct G resolution", "direct")}
+
+
+def conv_forms_part(p: dict) -> dict:
+    """Per preset: the shipped step and one variant per ``CONV_FORMS`` entry (the
+    discriminators' stride-2 convs direct instead of folded; G's stride-2 and resize convs
+    direct instead of by phases), timed alternately (each compiled first), and the shipped
+    step's speed over each (above 1: the shipped form pays on this device)."""
     import dataclasses
 
     import bench_model
@@ -143,21 +149,22 @@ def conv_fold_part(p: dict) -> dict:
         batch = {k: jnp.asarray(v)
                  for k, v in bench_model._synthetic_batch(p["batch"], cfg.size).items()}
         runs = {}
-        for mode in ("space_to_depth", "direct"):
-            c = dataclasses.replace(cfg, d_conv=mode)
+        for field, (label, mode) in {None: ("shipped", None), **CONV_FORMS}.items():
+            c = cfg if field is None else dataclasses.replace(cfg, **{field: mode})
             state = train.init_state(jax.random.key(0), c)
             state, m = train.train_step_jit(state, batch)  # compiles
             jax.block_until_ready((state, m))
-            runs[mode] = [state, []]
+            runs[label] = [state, []]
         for _ in range(p["steps"]):
             for run in runs.values():
                 t = time.perf_counter()
                 run[0], m = train.train_step_jit(run[0], batch)
                 jax.block_until_ready((run[0], m))
                 run[1].append(time.perf_counter() - t)
-        fold, direct = (float(np.median(runs[k][1])) for k in ("space_to_depth", "direct"))
-        out[name] = dict(batch=p["batch"], steps=p["steps"], folded_step_s=fold,
-                         direct_step_s=direct, fold_speedup=direct / fold)
+        step_s = {k: float(np.median(v[1])) for k, v in runs.items()}
+        out[name] = dict(batch=p["batch"], steps=p["steps"], step_s=step_s,
+                         shipped_speedup={k: v / step_s["shipped"] for k, v in step_s.items()
+                                          if k != "shipped"})
     return out
 
 
@@ -192,13 +199,18 @@ def markdown(r: dict) -> str:
         lines += ["## Training run", "", f"{t['steps']} steps of `{t['preset']}` at batch "
                   f"{t['batch']}: {t['wall_s']:.1f} s ({t['first_step_s']:.1f} s the first, "
                   f"compiling), {rate} samples/s after it; losses finite: {t['finite']}.", ""]
-    if "conv_fold" in r:
-        lines += ["## The discriminators' stride-2 convolutions: folded (shipped) or direct", "",
-                  "| preset | batch | folded step (s) | direct step (s) | fold's speed-up |",
-                  "| --- | --- | --- | --- | --- |"]
-        for name, t in r["conv_fold"].items():
-            lines.append(f"| {name} | {t['batch']} | {t['folded_step_s']:.4f} | "
-                         f"{t['direct_step_s']:.4f} | {t['fold_speedup']:.2f}x |")
+    if "conv_forms" in r:
+        labels = [label for label, _ in CONV_FORMS.values()]
+        lines += ["## The step's convolution forms measured faster on a CPU, against each undone",
+                  "", "Shipped: D's stride-2 convs folded, G's stride-2 and resize convs by "
+                  "phases. Speed-up: the variant's step time over the shipped step's.", "",
+                  "| preset | batch | shipped step (s) | "
+                  + " | ".join(f"{x} step (s) | shipped's speed-up" for x in labels) + " |",
+                  "| --- | --- | --- | " + " | ".join("--- | ---" for _ in labels) + " |"]
+        for name, t in r["conv_forms"].items():
+            cells = " | ".join(f"{t['step_s'][x]:.4f} | {t['shipped_speedup'][x]:.2f}x"
+                               for x in labels)
+            lines.append(f"| {name} | {t['batch']} | {t['step_s']['shipped']:.4f} | {cells} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -222,7 +234,7 @@ def main(argv=None) -> dict:
              machine=machine.describe(), skipped=[], wall_s=0.0)
     t0 = time.perf_counter()
     for part, fn in (("planner", planner_part), ("train", train_part),
-                     ("training", training_part), ("conv_fold", conv_fold_part)):
+                     ("training", training_part), ("conv_forms", conv_forms_part)):
         if time.perf_counter() - t0 > a.budget_s:
             r["skipped"].append(part)
             continue

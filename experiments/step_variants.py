@@ -32,6 +32,7 @@ VARIANTS = {
     "autodiff BatchNorm": ({"bn_grad": "autodiff"}, None),
     "XLA defaults": ({}, {}),
     "direct stride-2 convs": ({"d_conv": "direct"}, None),
+    "direct G resolution convs": ({"g_conv": "direct"}, None),
 }
 SHIPPED = "shipped"
 

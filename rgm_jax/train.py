@@ -46,6 +46,7 @@ from flax import struct
 from rgm_jax import losses
 from rgm_jax.models import Discriminator, Generator, sample_noise
 from rgm_jax.models.batch_norm import GRADS as BN_GRADS
+from rgm_jax.models.phase_conv import MODES as G_CONVS
 from rgm_jax.models.space_to_depth import MODES as D_CONVS
 
 
@@ -69,6 +70,7 @@ class ModelConfig:
     T_infer: int | None = None  # steps run at inference (None: T); steps past T reuse step T's
     bn_grad: str = "analytic"  # BatchNorm's gradient: closed form, or "autodiff" (the same math)
     d_conv: str = "space_to_depth"  # D's stride-2 convs folded, or "direct" (the same math)
+    g_conv: str = "phases"  # G's stride-2 and resize convs by phases, or "direct" (the same math)
 
     def __post_init__(self):
         for f in ("T", "size"):
@@ -79,6 +81,8 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.bn_grad={self.bn_grad!r}: expected one of {BN_GRADS}")
         if self.d_conv not in D_CONVS:
             raise ValueError(f"ModelConfig.d_conv={self.d_conv!r}: expected one of {D_CONVS}")
+        if self.g_conv not in G_CONVS:
+            raise ValueError(f"ModelConfig.g_conv={self.g_conv!r}: expected one of {G_CONVS}")
         if self.T_infer is not None and (not isinstance(self.T_infer, int)
                                          or self.T_infer < self.T):
             raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
@@ -203,6 +207,7 @@ def generator(cfg: ModelConfig, steps: int | None = None) -> Generator:
         step_gru=cfg.step_gru,
         steps=steps,
         bn_grad=cfg.bn_grad,
+        conv=cfg.g_conv,
     )
 
 

@@ -113,9 +113,11 @@ def test_gpu_check_runs_in_its_reduced_mode(background):
     assert set(r["planner"]) == {"4"}
     assert r["train"]["tiny"]["samples_per_s"] > 0 and r["training"]["finite"]
     assert r["train"]["tiny"]["sweep_k"] == 2  # gpu_check.REDUCED
-    fold = r["conv_fold"]["tiny"]
-    assert fold["folded_step_s"] > 0 and fold["direct_step_s"] > 0
-    assert fold["fold_speedup"] == pytest.approx(fold["direct_step_s"] / fold["folded_step_s"])
+    forms = r["conv_forms"]["tiny"]
+    assert set(forms["step_s"]) == {"shipped", "direct D stride-2", "direct G resolution"}
+    assert all(t > 0 for t in forms["step_s"].values())
+    for k, v in forms["shipped_speedup"].items():
+        assert v == pytest.approx(forms["step_s"][k] / forms["step_s"]["shipped"])
     assert all(0 <= row[a]["solved"] <= 1 and row[a]["iterations_per_s"] > 0
                for row in r["planner"].values() for a in ("rrt_star", "hrrt_star"))
     assert f.with_suffix(".md").read_text().startswith("# Accelerator check: cpu")

@@ -20,6 +20,9 @@ One *horizontal pass* G_h (the paper's term) is ``HorizontalStep``:
   stride-2 transposed conv: on XLA:CPU the transposed conv's gradient costs many times its
   forward; docs/status.md has the measurement.)
 
+The stride-2 convs' input gradient and the resize-then-conv stages are computed by output phases
+(``phase_conv.py``; ``ModelConfig.g_conv``), the same function as XLA's direct forms.
+
 ``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): the weights are shared across
 steps (``variable_broadcast="params"``), except, with ``step_gru``, the GRU blocks', which hold
 one row per step indexed by the scanned step index (``per_step.py``); the scan carry holds the
@@ -43,6 +46,8 @@ import jax
 import jax.numpy as jnp
 
 from rgm_jax.models.per_step import StepBatchNorm, StepConv
+from rgm_jax.models.phase_conv import MODES as PHASE_MODES
+from rgm_jax.models.phase_conv import PhaseConv
 
 
 class CBR(nn.Module):
@@ -52,7 +57,10 @@ class CBR(nn.Module):
     BatchNorm affine one row per recurrence step (``per_step.py``); with both 0 this is plain
     ``nn.Conv`` + ``nn.BatchNorm``, the layout of checkpoints made before those existed.
     ``bn_grad``: how ``StepBatchNorm``'s train mode is differentiated (``batch_norm.py``;
-    ``nn.BatchNorm`` is JAX's derivative)."""
+    ``nn.BatchNorm`` is JAX's derivative). ``upsample``: the input is first resized x2
+    (nearest neighbour). ``conv``: how a 3x3 stride-2 conv on an even-sized input and a
+    resize followed by a 3x3 conv are computed (``phase_conv.py``: ``"phases"``, or
+    ``"direct"``, XLA's); the same parameter and function either way."""
 
     features: int
     kernel: int = 3
@@ -62,10 +70,22 @@ class CBR(nn.Module):
     stat_steps: int = 0
     weight_steps: int = 0
     bn_grad: str = "analytic"
+    upsample: bool = False
+    conv: str = "phases"
 
     @nn.compact
     def __call__(self, x, train: bool, t=0):
-        if self.weight_steps:
+        if self.conv not in PHASE_MODES:
+            raise ValueError(f"CBR: conv={self.conv!r}; expected one of {PHASE_MODES}")
+        even = x.shape[1] % 2 == 0 and x.shape[2] % 2 == 0
+        phases = (self.conv == "phases" and not self.weight_steps and self.kernel == 3
+                  and ((self.upsample and self.stride == 1)
+                       or (self.stride == 2 and even and not self.upsample)))
+        if self.upsample and not phases:
+            x = _upsample2(x)
+        if phases:
+            x = PhaseConv(self.features, self.stride, self.upsample, name="Conv_0")(x)
+        elif self.weight_steps:
             x = StepConv(self.features, self.kernel, self.stride, use_bias=False,
                          steps=self.weight_steps, name="Conv_0")(x, t)
         else:
@@ -142,11 +162,13 @@ class HorizontalStep(nn.Module):
     stat_steps: int = 0
     gru_steps: int = 0
     bn_grad: str = "analytic"
+    conv: str = "phases"
 
     @nn.compact
     def __call__(self, carry, state_q, map_m, i):
         g1, g2, x = carry
         kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps, bn_grad=self.bn_grad)
+        rc = dict(kw, conv=self.conv)  # the convs that change resolution: CBR's ``conv``
         t = self.train
         f = jnp.concatenate(
             [
@@ -157,7 +179,7 @@ class HorizontalStep(nn.Module):
             axis=-1,
         )
         for j, (w, s) in enumerate(zip(self.enc_widths, (2, 2, 1), strict=True)):
-            f = CBR(w, stride=s, name=f"enc_{j}", **kw)(f, t, i)
+            f = CBR(w, stride=s, name=f"enc_{j}", **rc)(f, t, i)
         gru = dict(kw, weight_steps=self.gru_steps)
         g1 = ConvGRU(self.enc_widths[-1], name="gru1", **gru)(f, g1, t, i)
         y = g1
@@ -166,7 +188,7 @@ class HorizontalStep(nn.Module):
         g2 = ConvGRU(self.enc_widths[-1], name="gru2", **gru)(y, g2, t, i)
         y = g2
         for j, w in enumerate(self.dec_widths):
-            y = CBR(w, name=f"dec_{j}", **kw)(_upsample2(y), t, i)
+            y = CBR(w, upsample=True, name=f"dec_{j}", **rc)(y, t, i)
         logit = nn.Conv(1, (3, 3), padding="SAME", name="out")(y)
         h = nn.sigmoid(logit)
         return (g1, g2, h), (h, logit)
@@ -196,6 +218,7 @@ class Generator(nn.Module):
     step_gru: bool = False
     steps: int | None = None
     bn_grad: str = "analytic"
+    conv: str = "phases"
 
     @nn.compact
     def __call__(self, state_q, map_m, z, train: bool = True):
@@ -228,6 +251,7 @@ class Generator(nn.Module):
             self.T if self.step_stats else 0,
             self.T if self.step_gru else 0,
             self.bn_grad,
+            self.conv,
             name="step",
         )
         _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m,
