@@ -1,11 +1,11 @@
 """One short run that says what an accelerator does with this project: the planner's throughput
 from B = 64 to 4096 problems, the three presets' train steps and K = 4 sweeps, a 200-step
 `paper` training run on synthetic data, and each preset's step as shipped against its
-convolution forms that were measured faster on a CPU only, each undone: the discriminators'
-stride-2 convolutions direct (``ModelConfig.d_conv="direct"``) instead of folded, and the
-generator's stride-2 and resize convolutions direct (``g_conv="direct"``) instead of by phases. Sized for at most 8 minutes on one GPU; each part is
-skipped once the time budget is spent (and says so), and the results are written after every
-part, so a run cut short keeps what it measured.
+convolution forms that were chosen on a CPU only, each switched: the discriminators' stride-2
+convolutions folded or direct (``ModelConfig.d_conv``), and the generator's stride-2 and
+resize convolutions by phases or direct (``g_conv``). Sized for at most 8 minutes on one GPU;
+each part is skipped once the time budget is spent (and says so), and the results are written
+after every part, so a run cut short keeps what it measured.
 
     python experiments/gpu_check.py                 # -> experiments/results/gpu/<device>.{json,md}
     python experiments/gpu_check.py --reduced --out /tmp/x   # minutes on a CPU (the tests' mode)
@@ -125,15 +125,12 @@ def training_part(p: dict) -> dict:
                 samples_per_s=n * p["batch"] / (t2 - t1) if n else None, finite=finite)
 
 
-# the forms of the step's convolutions that were measured faster on a CPU only, each undone
-CONV_FORMS = {"d_conv": ("direct D stride-2", "direct"), "g_conv": ("direct G resolution", "direct")}
-
-
 def conv_forms_part(p: dict) -> dict:
-    """Per preset: the shipped step and one variant per ``CONV_FORMS`` entry (the
-    discriminators' stride-2 convs direct instead of folded; G's stride-2 and resize convs
-    direct instead of by phases), timed alternately (each compiled first), and the shipped
-    step's speed over each (above 1: the shipped form pays on this device)."""
+    """Per preset: the shipped step and, per ``ModelConfig`` field of a convolution form
+    chosen on a CPU only, the step with the form the
+    preset does not ship (the discriminators' stride-2 convs folded or direct; G's stride-2
+    and resize convs by phases or direct), timed alternately (each compiled first), and the
+    shipped step's speed over each (above 1: the shipped form pays on this device)."""
     import dataclasses
 
     import bench_model
@@ -149,8 +146,11 @@ def conv_forms_part(p: dict) -> dict:
         batch = {k: jnp.asarray(v)
                  for k, v in bench_model._synthetic_batch(p["batch"], cfg.size).items()}
         runs = {}
-        for field, (label, mode) in {None: ("shipped", None), **CONV_FORMS}.items():
-            c = cfg if field is None else dataclasses.replace(cfg, **{field: mode})
+        configs = {"shipped": cfg}
+        for field, forms in (("d_conv", train.D_CONVS), ("g_conv", train.G_CONVS)):
+            other = next(f for f in forms if f != getattr(cfg, field))
+            configs[f"{field}={other}"] = dataclasses.replace(cfg, **{field: other})
+        for label, c in configs.items():
             state = train.init_state(jax.random.key(0), c)
             state, m = train.train_step_jit(state, batch)  # compiles
             jax.block_until_ready((state, m))
@@ -200,17 +200,16 @@ def markdown(r: dict) -> str:
                   f"{t['batch']}: {t['wall_s']:.1f} s ({t['first_step_s']:.1f} s the first, "
                   f"compiling), {rate} samples/s after it; losses finite: {t['finite']}.", ""]
     if "conv_forms" in r:
-        labels = [label for label, _ in CONV_FORMS.values()]
-        lines += ["## The step's convolution forms measured faster on a CPU, against each undone",
-                  "", "Shipped: D's stride-2 convs folded, G's stride-2 and resize convs by "
-                  "phases. Speed-up: the variant's step time over the shipped step's.", "",
-                  "| preset | batch | shipped step (s) | "
-                  + " | ".join(f"{x} step (s) | shipped's speed-up" for x in labels) + " |",
-                  "| --- | --- | --- | " + " | ".join("--- | ---" for _ in labels) + " |"]
+        lines += ["## The step's convolution forms measured on a CPU only, each switched", "",
+                  "A variant is the shipped step with one `ModelConfig` field set to the form "
+                  "the preset does not ship. Speed-up: the variant's step time over the shipped "
+                  "step's (above 1: the shipped form pays here).", "",
+                  "| preset | batch | variant | shipped step (s) | variant step (s) | "
+                  "shipped's speed-up |", "| --- | --- | --- | --- | --- | --- |"]
         for name, t in r["conv_forms"].items():
-            cells = " | ".join(f"{t['step_s'][x]:.4f} | {t['shipped_speedup'][x]:.2f}x"
-                               for x in labels)
-            lines.append(f"| {name} | {t['batch']} | {t['step_s']['shipped']:.4f} | {cells} |")
+            for k, v in t["shipped_speedup"].items():
+                lines.append(f"| {name} | {t['batch']} | `{k}` | {t['step_s']['shipped']:.4f} "
+                             f"| {t['step_s'][k]:.4f} | {v:.2f}x |")
         lines.append("")
     return "\n".join(lines)
 

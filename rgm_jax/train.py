@@ -107,8 +107,9 @@ class ModelConfig:
 
 
 PRESETS = {
-    # seconds on a CPU: the tests' preset (the dataset's tiny preset is 32 x 32)
-    "tiny": ModelConfig(),
+    # seconds on a CPU: the tests' preset (the dataset's tiny preset is 32 x 32). G's direct
+    # convs: at these sizes the phases' extra ops cost more compile time than their speed saves
+    "tiny": ModelConfig(g_conv="direct"),
     # 64 x 64, narrower than the paper, meant for a laptop CPU
     "small": ModelConfig(
         name="small",
