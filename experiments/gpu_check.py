@@ -127,10 +127,10 @@ def training_part(p: dict) -> dict:
 
 def conv_forms_part(p: dict) -> dict:
     """Per preset: the shipped step and, per ``ModelConfig`` field of a convolution form
-    chosen on a CPU only, the step with the form the
-    preset does not ship (the discriminators' stride-2 convs folded or direct; G's stride-2
-    and resize convs by phases or direct), timed alternately (each compiled first), and the
-    shipped step's speed over each (above 1: the shipped form pays on this device)."""
+    chosen on a CPU only, the step with the form the preset does not ship (the
+    discriminators' stride-2 convs folded or direct; G's stride-2 and resize convs by phases
+    or direct), timed alternately (each compiled first), and the shipped step's speed over
+    each (above 1: the shipped form pays on this device)."""
     import dataclasses
 
     import bench_model
