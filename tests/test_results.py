@@ -1,6 +1,7 @@
 """experiments/RESULTS.md shows the numbers the scripts wrote to experiments/results/*.json."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -90,10 +91,14 @@ def test_readme_results_table_is_eval_json():
 
 def _gpu_check(ctx):
     """experiments/gpu_check.py --reduced in a process of its own: (exit code, stdout,
-    stderr, the JSON files it wrote)."""
+    stderr, the JSON files it wrote). LLVM unoptimised: the test reads what each part wrote,
+    not how fast it ran, and unoptimised the script's programs compile faster by more than
+    their few calls lose."""
+    env = dict(os.environ, XLA_FLAGS=" ".join(
+        filter(None, [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0"])))
     p = ctx.popen([sys.executable, str(ROOT / "experiments" / "gpu_check.py"), "--reduced",
-                   "--out", str(ctx.tmp)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                  text=True)
+                   "--out", str(ctx.tmp)], env=env, stdout=subprocess.PIPE,
+                  stderr=subprocess.PIPE, text=True)
     out, err = p.communicate(timeout=900)
     return p.returncode, out, err[-3000:], sorted(ctx.tmp.glob("*.json"))
 

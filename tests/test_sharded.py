@@ -38,10 +38,17 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def _on_four_devices(ctx, script: str) -> None:
-    """Run ``script`` in a fresh interpreter with 4 forced host devices; it must print OK."""
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+FOUR_DEVICES = "--xla_force_host_platform_device_count=4"
+# For the training checks: they compare float64 steps within a tolerance that any summation
+# order passes, so LLVM unoptimised (a faster compile of each step program, slower steps, of
+# which they run few) changes no outcome.
+UNOPTIMISED = "--xla_backend_optimization_level=0"
+
+
+def _on_four_devices(ctx, script: str, flags: str = "") -> None:
+    """Run ``script`` in a fresh interpreter with 4 forced host devices and ``flags`` more
+    XLA flags; it must print OK."""
+    env = dict(os.environ, XLA_FLAGS=f"{FOUR_DEVICES} {flags}".strip(), JAX_PLATFORMS="cpu")
     p = ctx.popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE,
                   stderr=subprocess.PIPE, text=True)
     out, err = p.communicate(timeout=900)
@@ -166,7 +173,7 @@ TRAIN_SCRIPT = textwrap.dedent("""
 
 
 def _training(ctx):
-    _on_four_devices(ctx, TRAIN_SCRIPT)
+    _on_four_devices(ctx, TRAIN_SCRIPT, UNOPTIMISED)
 
 
 @pytest.mark.slow
@@ -176,7 +183,10 @@ def test_data_parallel_train_step_matches_one_device(background):
 
 
 # The two-process run's one-device reference (the same initial state, batch and two steps), in
-# an interpreter of its own so that it runs in the background too.
+# an interpreter of its own so that it runs in the background too. It runs under
+# TRAIN_SCRIPT's XLA flags: its step is then the very program TRAIN_SCRIPT's one-device steps
+# compiled (the same shapes and options; the hyperparameters and the batch are arguments), which
+# the session's compilation cache (tests/conftest.py) holds when that job ran first.
 ONE_DEVICE = textwrap.dedent("""
     import sys
     import numpy as np, jax
@@ -201,7 +211,7 @@ def _two_processes(ctx):
     with socket.socket() as s:
         s.bind(("localhost", 0))
         port = s.getsockname()[1]
-    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=UNOPTIMISED)
     cmd = [sys.executable, str(ROOT / "experiments" / "multihost_step.py"), "--coordinator",
            f"localhost:{port}", "--processes", "2", "--float64", "--out", str(ctx.tmp / "p.npz")]
     procs = [ctx.popen([*cmd, "--id", str(i)], env=env, stdout=subprocess.PIPE,
@@ -209,6 +219,7 @@ def _two_processes(ctx):
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert all(p.returncode == 0 for p in procs), outs[0][-2000:] + outs[1][-2000:]
     assert all("2 devices (1 local)" in o for o in outs)
+    env = dict(env, XLA_FLAGS=f"{FOUR_DEVICES} {UNOPTIMISED}")  # TRAIN_SCRIPT's
     one = ctx.popen([sys.executable, "-c", ONE_DEVICE, str(ROOT / "experiments"),
                      str(ctx.tmp / "one.npz")], env=env, stdout=subprocess.PIPE,
                     stderr=subprocess.PIPE, text=True)
