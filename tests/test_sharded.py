@@ -39,9 +39,9 @@ SCRIPT = textwrap.dedent("""
 
 
 FOUR_DEVICES = "--xla_force_host_platform_device_count=4"
-# For the training checks: they compare float64 steps within a tolerance that any summation
-# order passes, so LLVM unoptimised (a faster compile of each step program, slower steps, of
-# which they run few) changes no outcome.
+# For the training checks: they compare steps within tolerances that any summation order
+# passes (float64; float32 forward losses at 1e-5), so LLVM unoptimised (a faster compile of
+# each step program, slower steps, of which they run few) changes no outcome.
 UNOPTIMISED = "--xla_backend_optimization_level=0"
 
 
