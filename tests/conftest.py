@@ -7,10 +7,12 @@ different ranks is an error here, so a shape bug cannot hide behind broadcasting
 The subprocesses the tests start share one persistent XLA compilation cache, a fresh directory
 for the session, removed at its end: a program that one of them compiled, the next one (a
 resumed run, a rerun build) loads instead of compiling it again. A hit loads the very
-executable a compilation would make, so no test sees other code. This process compiles most of
-its programs once, and writing every executable would cost more than the few repeats save, so
-it does not use the cache. (A ``JAX_COMPILATION_CACHE_DIR`` set beforehand is used instead, by
-this process too, and kept.)
+executable a compilation would make, so no test sees other code. This process reads the cache
+too (the demo and the notebooks compile a few of its tests' programs, often first: the
+planner's, the tiny step, the generator) but writes nothing to it: when it wrote its long
+compiles, no child loaded any of them (docs/status.md), so writes would cost time and save
+none. (A ``JAX_COMPILATION_CACHE_DIR`` set beforehand is used instead, by this process too,
+with JAX's own settings, and kept.)
 
 Tests whose work is other processes run that work in the background from the start of the
 session (``Background`` below), on the core the in-process tests leave idle.
@@ -39,9 +41,12 @@ from rgm_jax import data, train, train_loop
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
-if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # read by JAX at import: children only
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # read by JAX at import: children
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="rgm-jax-xla-cache-")
     atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
+    # read only: no compile is long enough to be written
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float("inf"))
 
 TINY_MODEL = train.PRESETS["tiny"]
 TINY_RUN = train_loop.RunConfig(steps=6, batch_size=4, save_every=3, eval_every=3,
