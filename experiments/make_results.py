@@ -200,7 +200,7 @@ SECTIONS = [
     ("Planner speed", "python experiments/bench_planner.py", "bench.md", [], ""),
     ("The planner's programs under XLA:CPU's defaults and with its fusion emitters off",
      "python experiments/planner_codegen.py --rounds 5", "planner_codegen.md", [],
-     "Faster compiles, slower calls, results that differ in rounding: the planner keeps "
+     "Faster compiles, slower calls, other results bit for bit: the planner keeps "
      "XLA's defaults (docs/planner.md, \"Decisions\")."),
     ("Exact geometry speed", "python experiments/bench_geometry.py", "geometry_bench.md", [],
      "The numpy/scipy geometry the evaluation and the ground truth use (the tests once "
