@@ -11,8 +11,9 @@ executable a compilation would make, so no test sees other code. This process re
 too (the demo and the notebooks compile a few of its tests' programs, often first: the
 planner's, the tiny step, the generator) but writes nothing to it: when it wrote its long
 compiles, no child loaded any of them (docs/status.md), so writes would cost time and save
-none. (A ``JAX_COMPILATION_CACHE_DIR`` set beforehand is used instead, by this process too,
-with JAX's own settings, and kept.)
+none. JAX writes an entry in place, unlocked: a read that met a write of the same program in
+progress would fail to decompress it, warn and compile instead. (A ``JAX_COMPILATION_CACHE_DIR``
+set beforehand is used instead, by this process too, with JAX's own settings, and kept.)
 
 Tests whose work is other processes run that work in the background from the start of the
 session (``Background`` below), on the core the in-process tests leave idle.
