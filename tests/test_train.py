@@ -148,15 +148,21 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
     # the analytic step is the sweep test's program; the reference compiles unoptimised, which
     # changes float64 results far below the tolerance
     steps = (train.train_step_jit, jax.jit(train.train_step, compiler_options=UNOPTIMISED))
+    # one init for both (bn_grad does not change it), in float32 and then cast: the suite's
+    # compiled init, where an init per config, or one traced with x64 on, would each be a
+    # program of its own
+    st0 = train.init_state(jax.random.key(11), CFG)
     out = []
     with jax.enable_x64(True):
         b64 = train.astype(batch, np.float64)
-        for cfg, step in zip(cfgs, steps, strict=True):
-            st = train.astype(train.init_state(jax.random.key(11), cfg), np.float64)
+        # the reference first: train_step_jit donates the state, whose integer leaves (the
+        # cast leaves them as they are) both runs share
+        for cfg, step in reversed(list(zip(cfgs, steps, strict=True))):
+            st = train.astype(st0.replace(config=cfg), np.float64)
             for _ in range(2):
                 st, m = step(st, b64)
             out.append((st, m))
-    (a, ma), (r, mr) = out
+    (r, mr), (a, ma) = out
     pick = lambda s: (s.g_params, s.g_stats, s.d1_params, s.d1_stats,  # noqa: E731
                       s.d2_params, s.d2_stats, s.g_opt, s.d1_opt, s.d2_opt)
     for x, y in zip(jax.tree.leaves(pick(a)), jax.tree.leaves(pick(r)), strict=True):
@@ -164,7 +170,8 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
     for name in train.GUARDED:
         np.testing.assert_allclose(ma[name], mr[name], rtol=1e-9, err_msg=name)
     assert not np.allclose(jax.tree.leaves(a.g_params)[0],  # the steps moved the params
-                           jax.tree.leaves(train.init_state(jax.random.key(11), CFG).g_params)[0])
+                           jax.tree.leaves(st0.g_params)[0])
+    assert r.config.bn_grad == "autodiff" and a.config.bn_grad == "analytic"
 
 
 def test_an_explicit_key_drives_the_noise(batch):
