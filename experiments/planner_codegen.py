@@ -69,7 +69,7 @@ def child(first: int) -> list[dict]:
     for B, S, it, calls in SIZES:
         occ, start, goal, heur = _problems(B, S)
         keys = jax.random.split(jax.random.key(0), B)
-        opt = np.full(B, float(S), np.float32)
+        opt = np.full(B, float(S), np.float32)  # a stand-in optimum: only the hit targets use it
         for alg in ALGORITHMS:
             cfg = PlannerConfig(algorithm=alg, iterations=it)
             args = (occ, start, goal, heur if alg == "hrrt_star" else None, keys, opt)

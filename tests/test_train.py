@@ -144,10 +144,11 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
     """Two steps with BatchNorm's closed-form gradient (the default) and with JAX's derivative
     of its forward (``bn_grad="autodiff"``, the step before the closed form existed): the same
     losses, parameters, statistics and optimizer state, in float64 (the sweep test says why)."""
-    cfgs = (CFG, dataclasses.replace(CFG, bn_grad="autodiff"))
-    # the analytic step is the sweep test's program; the reference compiles unoptimised, which
-    # changes float64 results far below the tolerance
-    steps = (train.train_step_jit, jax.jit(train.train_step, compiler_options=UNOPTIMISED))
+    # the reference first: train_step_jit donates the state, whose integer leaves (the cast
+    # leaves them as they are) both runs share. The analytic step is the sweep test's program;
+    # the reference compiles unoptimised, which changes float64 results far below the tolerance
+    cfgs = (dataclasses.replace(CFG, bn_grad="autodiff"), CFG)
+    steps = (jax.jit(train.train_step, compiler_options=UNOPTIMISED), train.train_step_jit)
     # one init for both (bn_grad does not change it), in float32 and then cast: the suite's
     # compiled init, where an init per config, or one traced with x64 on, would each be a
     # program of its own
@@ -155,9 +156,7 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
     out = []
     with jax.enable_x64(True):
         b64 = train.astype(batch, np.float64)
-        # the reference first: train_step_jit donates the state, whose integer leaves (the
-        # cast leaves them as they are) both runs share
-        for cfg, step in reversed(list(zip(cfgs, steps, strict=True))):
+        for cfg, step in zip(cfgs, steps, strict=True):
             st = train.astype(st0.replace(config=cfg), np.float64)
             for _ in range(2):
                 st, m = step(st, b64)
