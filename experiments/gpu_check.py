@@ -2,8 +2,9 @@
 from B = 64 to 4096 problems, the three presets' train steps and K = 4 sweeps, a 200-step
 `paper` training run on synthetic data, and each preset's step as shipped against its
 convolution forms that were chosen on a CPU only, each switched: the discriminators' stride-2
-convolutions folded or direct (``ModelConfig.d_conv``), and the generator's stride-2 and
-resize convolutions by phases or direct (``g_conv``). Sized for at most 8 minutes on one GPU;
+convolutions folded or direct (``ModelConfig.d_conv``), the generator's stride-2 and
+resize convolutions by phases or direct (``g_conv``), and the convolutions from or to one or
+two channels by taps or direct (``thin_conv``). Sized for at most 8 minutes on one GPU;
 each part is skipped once the time budget is spent (and says so), and the results are written
 after every part, so a run cut short keeps what it measured.
 
@@ -147,7 +148,8 @@ def conv_forms_part(p: dict) -> dict:
                  for k, v in bench_model._synthetic_batch(p["batch"], cfg.size).items()}
         runs = {}
         configs = {"shipped": cfg}
-        for field, forms in (("d_conv", train.D_CONVS), ("g_conv", train.G_CONVS)):
+        for field, forms in (("d_conv", train.D_CONVS), ("g_conv", train.G_CONVS),
+                             ("thin_conv", train.THIN_CONVS)):
             other = next(f for f in forms if f != getattr(cfg, field))
             configs[f"{field}={other}"] = dataclasses.replace(cfg, **{field: other})
         for label, c in configs.items():

@@ -185,6 +185,20 @@ SECTIONS = [
      "The step as `train.py` compiles it against XLA's defaults, JAX's own derivative of "
      "BatchNorm and the discriminators' stride-2 convolutions unfolded (docs/model.md, \"XLA "
      "options\", \"BatchNorm's gradient\" and \"Stride-2 convolutions\")."),
+    ("Each convolution against PyTorch's",
+     "python experiments/conv_layers.py --presets small,paper --rounds 11", "conv_layers.md", [],
+     "Every convolution kind of a preset alone at its shape in the step, forward pass and both "
+     "gradients, XLA's kernel (and the thin convolutions' taps) against oneDNN's "
+     "(docs/model.md, \"Each convolution against PyTorch's\")."),
+    ("Thin convolutions by taps against XLA's: the train step",
+     "python experiments/step_variants.py --presets small,paper --rounds 15 --variants "
+     "\"direct thin convs\" --out experiments/results/thin_conv/step",
+     "thin_conv/step/step_variants.md", [], "docs/model.md, \"Thin convolutions\"."),
+    ("Thin convolutions by taps against XLA's: G's forward pass",
+     "python experiments/step_variants.py --program generate --presets small,paper --rounds 21 "
+     "--variants \"direct thin convs\" --out experiments/results/thin_conv/generate",
+     "thin_conv/generate/step_variants.md", [],
+     "`train.generate`, the heuristic that inference and the planner read."),
     ("The train step's parts against PyTorch", "python experiments/step_parts.py",
      "step_parts.md", [], "Whole networks timed in both frameworks side by side, where the "
      "thunk profile below undercounts the convolutions (docs/model.md)."),

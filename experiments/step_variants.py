@@ -1,7 +1,7 @@
 """The train step as shipped against variants of it, timed side by side: what each change bought.
 
     python experiments/step_variants.py [--presets small,paper] [--batch 8] [--rounds 5]
-        [--variants "autodiff BatchNorm,XLA defaults"]
+        [--variants "autodiff BatchNorm,XLA defaults"] [--program train_step|generate]
 
 A variant undoes one choice of the shipped step (``VARIANTS``: a ``ModelConfig`` change, other
 compiler options, or both). Per preset, in one process: the step as ``train.train_step_jit``
@@ -9,7 +9,10 @@ compiles it and every variant, each compiled once; then ``--rounds`` rounds of o
 each, in turn, from copies of the same state and batch, so the machine's drift hits all of
 them alike; the medians and their ratios. Also each program's losses after one step from the
 same state: a variant must not change the maths beyond float rounding (the tests check the
-BatchNorm gradient in float64). Writes ``step_variants.json`` and ``.md``.
+BatchNorm gradient in float64). ``--program generate`` times ``train.generate`` instead (the
+generator's eval-mode forward pass: the heuristic that ``infer.predict`` and the planner read;
+compiled as ``generate`` compiles it, with XLA's defaults, where a variant names none), and
+checks the mean heuristic instead of the losses. Writes ``step_variants.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -33,11 +36,13 @@ VARIANTS = {
     "XLA defaults": ({}, {}),
     "direct stride-2 convs": ({"d_conv": "direct"}, None),
     "direct G resolution convs": ({"g_conv": "direct"}, None),
+    "direct thin convs": ({"thin_conv": "direct"}, None),
 }
 SHIPPED = "shipped"
 
 
-def ab(name: str, B: int, rounds: int, variants: list[str]) -> dict:
+def ab(name: str, B: int, rounds: int, variants: list[str], program: str = "train_step"
+       ) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -49,32 +54,50 @@ def ab(name: str, B: int, rounds: int, variants: list[str]) -> dict:
     base = train.PRESETS[name]
     batch = {k: jnp.asarray(v) for k, v in bench_model._synthetic_batch(B, base.size).items()}
     st0 = train.init_state(jax.random.key(0), base)
-    progs, states, compile_s = {}, {}, {}
+    key = jax.random.key(1)
+    progs, args, compile_s = {}, {}, {}
     for label in [SHIPPED, *variants]:
         fields, opts = VARIANTS.get(label, ({}, None))
         st = st0.replace(config=dataclasses.replace(base, **fields))
         t = time.perf_counter()
-        progs[label] = jax.jit(train.train_step).lower(st, batch).compile(
-            compiler_options=train.step_compiler_options() if opts is None else opts)
+        if program == "generate":
+            args[label] = (st, batch["map"], batch["state"], key)
+            progs[label] = train.generate.lower(*args[label]).compile(
+                **({} if opts is None else {"compiler_options": opts}))
+        else:
+            args[label] = (st, batch)
+            progs[label] = jax.jit(train.train_step).lower(st, batch).compile(
+                compiler_options=train.step_compiler_options() if opts is None else opts)
         compile_s[label] = time.perf_counter() - t
-        states[label] = st
-    # one step of each first, waited for: the first call of a program pays for more than its
-    # step, and a call not waited for would be timed as part of the next one
-    first = {k: jax.block_until_ready(progs[k](states[k], batch)[1]) for k in progs}
-    ts = {k: [] for k in progs}
+    # one call of each first, waited for: the first call of a program pays for more than its
+    # work, and a call not waited for would be timed as part of the next one
+    first = {k: jax.block_until_ready(progs[k](*args[k])) for k in progs}
+    ts, cpu = {k: [] for k in progs}, {k: [] for k in progs}
     for _ in range(rounds):
         for k in ts:
-            t = time.perf_counter()
-            jax.block_until_ready(progs[k](states[k], batch))
+            t, c = time.perf_counter(), time.process_time()
+            jax.block_until_ready(progs[k](*args[k]))
             ts[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
     med = {k: float(np.median(v)) for k, v in ts.items()}
-    losses = {k: {m: float(first[k][m]) for m in ("g_loss", "d1_loss", "d2_loss")} for k in first}
-    return dict(preset=name, batch=B, rounds=rounds, step_s=med, step_times_s=ts,
+    med_cpu = {k: float(np.median(v)) for k, v in cpu.items()}
+    # within a round the programs ran seconds apart: the ratio of each round's pair is less
+    # exposed to the machine's drift over the run than the ratio of the medians
+    paired = {k: float(np.median(np.divide(ts[k], ts[SHIPPED]))) for k in variants}
+    if program == "generate":
+        outputs = {k: {"mean_h": float(v.mean())} for k, v in first.items()}
+    else:
+        outputs = {k: {m: float(v[1][m]) for m in ("g_loss", "d1_loss", "d2_loss")}
+                   for k, v in first.items()}
+    return dict(preset=name, program=program, batch=B, rounds=rounds, step_s=med, step_times_s=ts,
                 shipped_speedup={k: med[k] / med[SHIPPED] for k in variants},
-                compile_s=compile_s, first_losses=losses,
+                shipped_speedup_paired=paired, cpu_s=med_cpu, cpu_times_s=cpu,
+                shipped_cpu_speedup={k: med_cpu[k] / med_cpu[SHIPPED] for k in variants},
+                compile_s=compile_s, first_outputs=outputs,
                 variants={k: dict(config=VARIANTS[k][0], compiler_options=VARIANTS[k][1])
                           for k in variants},
-                shipped_compiler_options=train.step_compiler_options(),
+                shipped_compiler_options=(train.step_compiler_options()
+                                          if program == "train_step" else {}),
                 machine=machine.describe())
 
 
@@ -84,6 +107,7 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--program", choices=("train_step", "generate"), default="train_step")
     ap.add_argument("--out", type=Path, default=RESULTS)
     a = ap.parse_args(argv)
     variants = [v.strip() for v in a.variants.split(",") if v.strip()]
@@ -91,28 +115,38 @@ def main(argv=None) -> None:
         ap.error(f"--variants: unknown {unknown}; known: {list(VARIANTS)}")
     from rgm_jax.io_utils import write_json_atomic
 
-    rows = [ab(p, a.batch, a.rounds, variants) for p in a.presets.split(",")]
+    rows = [ab(p, a.batch, a.rounds, variants, a.program) for p in a.presets.split(",")]
     d = dict(date=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), rows=rows)
     write_json_atomic(a.out / "step_variants.json", d)
-    lines = ["# The train step as shipped against variants that undo one of its choices\n",
+    gen = a.program == "generate"
+    title, out = (("`train.generate` (G's eval-mode forward pass)", "mean h") if gen else
+                  ("The train step", "first g / d1 / d2 loss"))
+    lines = [f"# {title} as shipped against variants that undo one of its choices\n",
              f"{d['date']}, {machine.one_line(rows[0]['machine'])}. `python "
-             "experiments/step_variants.py`: one process; per preset, every program compiled, "
-             "then rounds of one step of each in turn from the same state; medians of n = "
-             "rounds steps each. Speedup: the variant's step time over the shipped step's. "
+             f"experiments/step_variants.py{' --program generate' if gen else ''}`: one "
+             "process; per preset, every program compiled, then rounds of one call of each in "
+             "turn from the same state; medians of n = rounds calls each. Speedup: the "
+             "variant's time over the shipped program's (of the medians; paired: the median of "
+             "the rounds' ratios); CPU: the process's CPU seconds a call (both cores; less "
+             "exposed than wall time to other loads taking turns on the cores, not to their "
+             "sharing of caches and memory). "
              f"Shipped compiler options: `{rows[0]['shipped_compiler_options']}`.\n",
-             "| preset | batch | program | what it changes | n | step s | shipped's speedup "
-             "| compile s | first g / d1 / d2 loss |", "|---|---:|---|---|---:|---:|---:|---:|---|"]
+             f"| preset | batch | program | what it changes | n | {'call' if gen else 'step'} s "
+             f"| shipped's speedup | paired | CPU s | CPU speedup | compile s | {out} |",
+             "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         for k, s in r["step_s"].items():
             what = ("" if k == SHIPPED else
                     ", ".join([f"{f}={v!r}" for f, v in r["variants"][k]["config"].items()]
                               + ([f"compiler options {r['variants'][k]['compiler_options']}"]
                                  if r["variants"][k]["compiler_options"] is not None else [])))
-            sp = "" if k == SHIPPED else f"{r['shipped_speedup'][k]:.2f}x"
-            lo = r["first_losses"][k]
+            sp, pa, cs = ("", "", "") if k == SHIPPED else (
+                f"{r[f][k]:.2f}x" for f in ("shipped_speedup", "shipped_speedup_paired",
+                                            "shipped_cpu_speedup"))
+            o = " / ".join(f"{v:.6g}" for v in r["first_outputs"][k].values())
             lines.append(f"| {r['preset']} | {r['batch']} | {k} | {what} | {r['rounds']} "
-                         f"| {s:.3g} | {sp} | {r['compile_s'][k]:.0f} "
-                         f"| {lo['g_loss']:.6g} / {lo['d1_loss']:.6g} / {lo['d2_loss']:.6g} |")
+                         f"| {s:.3g} | {sp} | {pa} | {r['cpu_s'][k]:.3g} | {cs} "
+                         f"| {r['compile_s'][k]:.0f} | {o} |")
     (a.out / "step_variants.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

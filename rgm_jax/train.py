@@ -48,6 +48,7 @@ from rgm_jax.models import Discriminator, Generator, sample_noise
 from rgm_jax.models.batch_norm import GRADS as BN_GRADS
 from rgm_jax.models.phase_conv import MODES as G_CONVS
 from rgm_jax.models.space_to_depth import MODES as D_CONVS
+from rgm_jax.models.thin_conv import MODES as THIN_CONVS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +72,7 @@ class ModelConfig:
     bn_grad: str = "analytic"  # BatchNorm's gradient: closed form, or "autodiff" (the same math)
     d_conv: str = "space_to_depth"  # D's stride-2 convs folded, or "direct" (the same math)
     g_conv: str = "phases"  # G's stride-2 and resize convs by phases, or "direct" (the same math)
+    thin_conv: str = "taps"  # convs of 1- and 2-channel inputs by taps, or "direct" (the same)
 
     def __post_init__(self):
         for f in ("T", "size"):
@@ -83,6 +85,9 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.d_conv={self.d_conv!r}: expected one of {D_CONVS}")
         if self.g_conv not in G_CONVS:
             raise ValueError(f"ModelConfig.g_conv={self.g_conv!r}: expected one of {G_CONVS}")
+        if self.thin_conv not in THIN_CONVS:
+            raise ValueError(f"ModelConfig.thin_conv={self.thin_conv!r}: expected one of "
+                             f"{THIN_CONVS}")
         if self.T_infer is not None and (not isinstance(self.T_infer, int)
                                          or self.T_infer < self.T):
             raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
@@ -107,9 +112,10 @@ class ModelConfig:
 
 
 PRESETS = {
-    # seconds on a CPU: the tests' preset (the dataset's tiny preset is 32 x 32). G's direct
-    # convs: at these sizes the phases' extra ops cost more compile time than their speed saves
-    "tiny": ModelConfig(g_conv="direct"),
+    # seconds on a CPU: the tests' preset (the dataset's tiny preset is 32 x 32). XLA's direct
+    # convs: at these sizes the phases' and the taps' extra ops cost compile time, which is
+    # what this preset's users (the tests) wait for
+    "tiny": ModelConfig(g_conv="direct", thin_conv="direct"),
     # 64 x 64, narrower than the paper, meant for a laptop CPU
     "small": ModelConfig(
         name="small",
@@ -209,6 +215,7 @@ def generator(cfg: ModelConfig, steps: int | None = None) -> Generator:
         steps=steps,
         bn_grad=cfg.bn_grad,
         conv=cfg.g_conv,
+        thin=cfg.thin_conv,
     )
 
 
@@ -219,6 +226,7 @@ def discriminator(cfg: ModelConfig) -> Discriminator:
         bn_momentum=cfg.bn_momentum,
         bn_grad=cfg.bn_grad,
         conv=cfg.d_conv,
+        thin=cfg.thin_conv,
     )
 
 

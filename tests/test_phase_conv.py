@@ -1,6 +1,7 @@
 """G's resolution-changing convolutions by phases (models/phase_conv.py) are XLA's direct ones."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -82,37 +83,52 @@ def test_an_odd_sized_input_stays_direct():
     np.testing.assert_array_equal(a, b)
 
 
-def test_generator_is_the_same_function_either_way():
-    """The tiny generator (one step) by phases and direct: the same parameters from the same
-    key (so checkpoints load either way), the same logits, and the same gradients to its
-    parameters, in float64."""
+O0 = {"xla_backend_optimization_level": 0}  # as train.init_state: the draws compile slowly
+
+
+@functools.cache
+def _g_programs(cfg):
+    """The generator's init and its logits with their gradients to the parameters, compiled
+    once a config: the configs two parametrisations share compile once."""
+    G = train.generator(cfg)
+
+    def logits_and_grads(v, q, m, z):
+        def f(p):
+            (_, lg), _ = G.apply({**v, "params": p}, q, m, z, train=True,
+                                 mutable=["batch_stats"])
+            w = jnp.linspace(-1.0, 1.0, lg.size).reshape(lg.shape)
+            return jnp.sum(lg * w), lg
+        (_, lg), g = jax.value_and_grad(f, has_aux=True)(v["params"])
+        return lg, g
+
+    return (jax.jit(G.init, compiler_options=O0),
+            jax.jit(logits_and_grads, compiler_options=O0))
+
+
+@pytest.mark.parametrize("field,forms,kernel", [
+    ("g_conv", ("phases", "direct"), "enc_0"),  # a kernel the form computes
+    ("thin_conv", ("taps", "direct"), "enc_z"),  # models/thin_conv.py: the input CBRs, "out"
+])
+def test_generator_is_the_same_function_either_way(field, forms, kernel):
+    """The tiny generator (one step) by phases and direct, and with its convs from and to
+    one or two channels by taps and direct: the same parameters from the same key (so
+    checkpoints load either way), the same logits, and the same gradients to its parameters,
+    in float64."""
     cfg = dataclasses.replace(train.PRESETS["tiny"], T=1)  # one step: half the compile
-    Gs = [train.generator(dataclasses.replace(cfg, g_conv=c)) for c in ("phases", "direct")]
+    progs = [_g_programs(dataclasses.replace(cfg, **{field: c})) for c in forms]
     rng = np.random.default_rng(0)
     s = cfg.size
     q, m, z = (jnp.asarray(rng.random((3, s, s, c)), jnp.float32) for c in (2, 1, 1))
-    O0 = {"xla_backend_optimization_level": 0}  # as train.init_state: the draws compile slowly
-    vs = [jax.jit(lambda k, G=G: G.init(k, q, m, z), compiler_options=O0)(jax.random.key(1))
-          for G in Gs]
+    vs = [init(jax.random.key(1), q, m, z) for init, _ in progs]
     assert jax.tree.structure(vs[0]) == jax.tree.structure(vs[1])
     for a, b in zip(jax.tree.leaves(vs[0]), jax.tree.leaves(vs[1]), strict=True):
         np.testing.assert_array_equal(a, b)
     with jax.enable_x64(True):
         v = train.astype(vs[0], np.float64)
         q64, m64 = q.astype(jnp.float64), m.astype(jnp.float64)
-        outs = []
-        for G in Gs:
-            def f(p, G=G):
-                (_, lg), _ = G.apply({**v, "params": p}, q64, m64, z, train=True,
-                                     mutable=["batch_stats"])
-                w = jnp.linspace(-1.0, 1.0, lg.size).reshape(lg.shape)
-                return jnp.sum(lg * w), lg
-            outs.append(jax.jit(jax.value_and_grad(f, has_aux=True), compiler_options=O0)(
-                v["params"]))
-        ((_, lg_a), g_a), ((_, lg_b), g_b) = outs
+        (lg_a, g_a), (lg_b, g_b) = (f(v, q64, m64, z) for _, f in progs)
         assert lg_a.shape == (cfg.T, 3, s, s, 1)
         np.testing.assert_allclose(lg_a, lg_b, rtol=1e-12, atol=1e-12)
         for a, b in zip(jax.tree.leaves(g_a), jax.tree.leaves(g_b), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
-        enc0 = g_a["step"]["enc_0"]["Conv_0"]["kernel"]  # a kernel the phases compute
-        assert float(jnp.abs(enc0).max()) > 0
+        assert float(jnp.abs(g_a["step"][kernel]["Conv_0"]["kernel"]).max()) > 0

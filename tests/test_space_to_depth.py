@@ -1,6 +1,7 @@
 """The folded 4x4 stride-2 convolution (models/space_to_depth.py) is XLA's strided one."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -57,37 +58,49 @@ def test_an_odd_sized_input_stays_direct():
     np.testing.assert_array_equal(a, b)
 
 
-def test_discriminator_is_the_same_function_either_way():
-    """The tiny discriminator with folded and with direct stride-2 convs: the same parameters
-    from the same key (so checkpoints load either way), the same logits, and the same
-    gradients to its parameters and to its input (what D's update and G's loss use), in
+O0 = {"xla_backend_optimization_level": 0}  # as train.init_state: the draws compile slowly
+
+
+@functools.cache
+def _d_programs(cfg):
+    """The tiny discriminator's init and its logits with their gradients to the parameters and
+    the input, compiled once a config: the configs two parametrisations share compile once."""
+    D = train.discriminator(cfg)
+
+    def logits_and_grads(v, h, q):
+        def f(p, h):
+            lg, _ = D.apply({**v, "params": p}, h, q, groups=2, train=True,
+                            mutable=["batch_stats"])
+            return jnp.sum(lg * jnp.arange(1.0, 7.0)), lg
+        (_, lg), g = jax.value_and_grad(f, argnums=(0, 1), has_aux=True)(v["params"], h)
+        return lg, g
+
+    init = jax.jit(lambda k, h, q: D.init(k, h, q, groups=2), compiler_options=O0)
+    return init, jax.jit(logits_and_grads, compiler_options=O0)
+
+
+@pytest.mark.parametrize("field,forms", [("d_conv", ("space_to_depth", "direct")),
+                                         ("thin_conv", ("taps", "direct"))])
+def test_discriminator_is_the_same_function_either_way(field, forms):
+    """The tiny discriminator with folded and with direct stride-2 convs, and with its
+    convs of one- and two-channel inputs by taps (models/thin_conv.py) and direct: the same
+    parameters from the same key (so checkpoints load either way), the same logits, and the
+    same gradients to its parameters and to its input (what D's update and G's loss use), in
     float64."""
     cfg = train.PRESETS["tiny"]
-    Ds = [train.discriminator(dataclasses.replace(cfg, d_conv=c))
-          for c in ("space_to_depth", "direct")]
+    progs = [_d_programs(dataclasses.replace(cfg, **{field: c})) for c in forms]
     rng = np.random.default_rng(0)
     s = cfg.size
     h = jnp.asarray(rng.random((6, s, s, 1)), jnp.float32)
     q = jnp.asarray(rng.random((3, s, s, 2)), jnp.float32)  # D2's condition: two channels
-    O0 = {"xla_backend_optimization_level": 0}  # as train.init_state: the draws compile slowly
-    vs = [jax.jit(lambda k, D=D: D.init(k, h, q, groups=2), compiler_options=O0)(jax.random.key(1))
-          for D in Ds]
+    vs = [init(jax.random.key(1), h, q) for init, _ in progs]
     for a, b in zip(jax.tree.leaves(vs[0]), jax.tree.leaves(vs[1]), strict=True):
         np.testing.assert_array_equal(a, b)
     assert jax.tree.structure(vs[0]) == jax.tree.structure(vs[1])
     with jax.enable_x64(True):
         v = train.astype(vs[0], np.float64)
         h64, q64 = h.astype(jnp.float64), q.astype(jnp.float64)
-        outs = []
-        for D in Ds:
-            def f(p, h, D=D):
-                lg, _ = D.apply({**v, "params": p}, h, q64, groups=2, train=True,
-                                mutable=["batch_stats"])
-                return jnp.sum(lg * jnp.arange(1.0, 7.0)), lg
-            (_, lg), g = jax.jit(jax.value_and_grad(f, argnums=(0, 1), has_aux=True))(
-                v["params"], h64)
-            outs.append((lg, g))
-        (lg_a, g_a), (lg_b, g_b) = outs
+        (lg_a, g_a), (lg_b, g_b) = (f(v, h64, q64) for _, f in progs)
         np.testing.assert_allclose(lg_a, lg_b, rtol=1e-12, atol=1e-12)
         for a, b in zip(jax.tree.leaves(g_a), jax.tree.leaves(g_b), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)

@@ -31,6 +31,8 @@ import jax.numpy as jnp
 from rgm_jax.models.batch_norm import batch_norm
 from rgm_jax.models.space_to_depth import MODES as S2D_MODES
 from rgm_jax.models.space_to_depth import Conv4x4S2
+from rgm_jax.models.thin_conv import MODES as THIN_MODES
+from rgm_jax.models.thin_conv import ThinConv, thin
 
 
 class GroupBatchNorm(nn.Module):
@@ -72,11 +74,11 @@ class GroupBatchNorm(nn.Module):
 class CBLR(nn.Module):
     """conv (4x4, stride 2 by default) -> GroupBatchNorm -> LeakyReLU(0.2).
 
-    ``conv``: how a 4x4 stride-2 conv with more than one input channel is computed
-    (``space_to_depth.py``: folded into a stride-1 conv, or ``"direct"``); the same parameter
-    and function either way. A one-channel input (the heuristic, the map) stays direct: its
-    folded form measured slower. An odd-sized input stays direct too: the fold needs even
-    sizes."""
+    ``thin``: how a conv of an input with at most two channels (the heuristic, the map, the
+    state) is computed (``thin_conv.py``: ``"taps"``, or ``"direct"``). ``conv``: how a 4x4
+    stride-2 conv of a wider input is computed (``space_to_depth.py``: folded into a stride-1
+    conv, or ``"direct"``); a one-channel input is never folded (that measured slower), nor an
+    odd-sized one (the fold needs even sizes). The same parameter and function either way."""
 
     features: int
     stride: int = 2
@@ -84,16 +86,21 @@ class CBLR(nn.Module):
     bn_momentum: float = 0.9
     bn_grad: str = "analytic"
     conv: str = "space_to_depth"
+    thin: str = "taps"
 
     @nn.compact
     def __call__(self, x, train: bool):
         if self.conv not in S2D_MODES:
             raise ValueError(f"CBLR: conv={self.conv!r}; expected one of {S2D_MODES}")
+        if self.thin not in THIN_MODES:
+            raise ValueError(f"CBLR: thin={self.thin!r}; expected one of {THIN_MODES}")
         even = x.shape[1] % 2 == 0 and x.shape[2] % 2 == 0
-        if self.stride == 2 and self.conv == "space_to_depth" and x.shape[-1] > 1 and even:
+        k = 4 if self.stride == 2 else 3
+        if self.thin == "taps" and thin(x.shape[-1], self.features):
+            x = ThinConv(self.features, k, self.stride, use_bias=False, name="Conv_0")(x)
+        elif self.stride == 2 and self.conv == "space_to_depth" and x.shape[-1] > 1 and even:
             x = Conv4x4S2(self.features, name="Conv_0")(x)
         else:
-            k = 4 if self.stride == 2 else 3
             x = nn.Conv(self.features, (k, k), strides=(self.stride,) * 2, padding="SAME",
                         use_bias=False, name="Conv_0")(x)
         x = GroupBatchNorm(self.groups, self.bn_momentum, grad=self.bn_grad)(x, train)
@@ -130,6 +137,7 @@ class Discriminator(nn.Module):
     bn_momentum: float = 0.9
     bn_grad: str = "analytic"
     conv: str = "space_to_depth"  # CBLR's
+    thin: str = "taps"  # CBLR's
 
     @nn.compact
     def __call__(self, h, cond, groups: int = 1, train: bool = True):
@@ -137,7 +145,8 @@ class Discriminator(nn.Module):
         assert N % groups == 0, (h.shape, groups)
         assert cond.shape[0] in (N, N // groups), (h.shape, cond.shape, groups)
         shared = cond.shape[0] != N
-        kw = dict(bn_momentum=self.bn_momentum, bn_grad=self.bn_grad, conv=self.conv)
+        kw = dict(bn_momentum=self.bn_momentum, bn_grad=self.bn_grad, conv=self.conv,
+                  thin=self.thin)
 
         def branch(x, name, groups):
             for j, w in enumerate(self.branch_widths):

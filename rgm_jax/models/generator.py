@@ -21,7 +21,9 @@ One *horizontal pass* G_h (the paper's term) is ``HorizontalStep``:
   forward; docs/status.md has the measurement.)
 
 The stride-2 convs' input gradient and the resize-then-conv stages are computed by output phases
-(``phase_conv.py``; ``ModelConfig.g_conv``), the same function as XLA's direct forms.
+(``phase_conv.py``; ``ModelConfig.g_conv``), and the input CBRs' convs (one- and two-channel
+inputs) and the output conv's input gradient tap by tap (``thin_conv.py``;
+``ModelConfig.thin_conv``): the same functions as XLA's direct forms.
 
 ``Generator`` runs G_h T times as one ``lax.scan`` (``nn.scan``): the weights are shared across
 steps (``variable_broadcast="params"``), except, with ``step_gru``, the GRU blocks', which hold
@@ -48,6 +50,8 @@ import jax.numpy as jnp
 from rgm_jax.models.per_step import StepBatchNorm, StepConv
 from rgm_jax.models.phase_conv import MODES as PHASE_MODES
 from rgm_jax.models.phase_conv import PhaseConv
+from rgm_jax.models.thin_conv import MODES as THIN_MODES
+from rgm_jax.models.thin_conv import ThinConv, thin
 
 
 class CBR(nn.Module):
@@ -60,7 +64,9 @@ class CBR(nn.Module):
     ``nn.BatchNorm`` is JAX's derivative). ``upsample``: the input is first resized x2
     (nearest neighbour). ``conv``: how a 3x3 stride-2 conv on an even-sized input and a
     resize followed by a 3x3 conv are computed (``phase_conv.py``: ``"phases"``, or
-    ``"direct"``, XLA's); the same parameter and function either way."""
+    ``"direct"``, XLA's); ``thin``: how a conv from or to at most two channels is computed
+    (``thin_conv.py``: ``"taps"``, or ``"direct"``); the same parameter and function either
+    way."""
 
     features: int
     kernel: int = 3
@@ -72,11 +78,14 @@ class CBR(nn.Module):
     bn_grad: str = "analytic"
     upsample: bool = False
     conv: str = "phases"
+    thin: str = "taps"
 
     @nn.compact
     def __call__(self, x, train: bool, t=0):
         if self.conv not in PHASE_MODES:
             raise ValueError(f"CBR: conv={self.conv!r}; expected one of {PHASE_MODES}")
+        if self.thin not in THIN_MODES:
+            raise ValueError(f"CBR: thin={self.thin!r}; expected one of {THIN_MODES}")
         even = x.shape[1] % 2 == 0 and x.shape[2] % 2 == 0
         phases = (self.conv == "phases" and not self.weight_steps and self.kernel == 3
                   and ((self.upsample and self.stride == 1)
@@ -85,6 +94,10 @@ class CBR(nn.Module):
             x = _upsample2(x)
         if phases:
             x = PhaseConv(self.features, self.stride, self.upsample, name="Conv_0")(x)
+        elif (self.thin == "taps" and not self.weight_steps and not self.upsample
+              and thin(x.shape[-1], self.features)):
+            x = ThinConv(self.features, self.kernel, self.stride, use_bias=False,
+                         name="Conv_0")(x)
         elif self.weight_steps:
             x = StepConv(self.features, self.kernel, self.stride, use_bias=False,
                          steps=self.weight_steps, name="Conv_0")(x, t)
@@ -163,18 +176,20 @@ class HorizontalStep(nn.Module):
     gru_steps: int = 0
     bn_grad: str = "analytic"
     conv: str = "phases"
+    thin: str = "taps"
 
     @nn.compact
     def __call__(self, carry, state_q, map_m, i):
         g1, g2, x = carry
         kw = dict(bn_momentum=self.bn_momentum, stat_steps=self.stat_steps, bn_grad=self.bn_grad)
         rc = dict(kw, conv=self.conv)  # the convs that change resolution: CBR's ``conv``
+        ic = dict(kw, thin=self.thin)  # the input CBRs: their inputs have 1 or 2 channels
         t = self.train
         f = jnp.concatenate(
             [
-                CBR(self.in_width, name="enc_q", **kw)(state_q, t, i),
-                CBR(self.in_width, name="enc_m", **kw)(map_m, t, i),
-                CBR(self.in_width, name="enc_z", **kw)(x, t, i),
+                CBR(self.in_width, name="enc_q", **ic)(state_q, t, i),
+                CBR(self.in_width, name="enc_m", **ic)(map_m, t, i),
+                CBR(self.in_width, name="enc_z", **ic)(x, t, i),
             ],
             axis=-1,
         )
@@ -189,7 +204,10 @@ class HorizontalStep(nn.Module):
         y = g2
         for j, w in enumerate(self.dec_widths):
             y = CBR(w, upsample=True, name=f"dec_{j}", **rc)(y, t, i)
-        logit = nn.Conv(1, (3, 3), padding="SAME", name="out")(y)
+        if self.thin == "taps":  # to one channel: its input gradient by taps
+            logit = ThinConv(1, 3, name="out")(y)
+        else:
+            logit = nn.Conv(1, (3, 3), padding="SAME", name="out")(y)
         h = nn.sigmoid(logit)
         return (g1, g2, h), (h, logit)
 
@@ -219,6 +237,7 @@ class Generator(nn.Module):
     steps: int | None = None
     bn_grad: str = "analytic"
     conv: str = "phases"
+    thin: str = "taps"
 
     @nn.compact
     def __call__(self, state_q, map_m, z, train: bool = True):
@@ -252,6 +271,7 @@ class Generator(nn.Module):
             self.T if self.step_gru else 0,
             self.bn_grad,
             self.conv,
+            self.thin,
             name="step",
         )
         _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m,
