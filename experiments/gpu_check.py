@@ -25,8 +25,10 @@ sys.path.insert(0, str(HERE))  # bench_model's helpers (a script beside this one
 
 FULL = dict(planner_B=(64, 256, 1024, 4096), planner_iterations=2000, presets=("tiny", "small",
             "paper"), batch=8, steps=5, sweep_k=4, train_preset="paper", train_steps=200)
+# the reduced mode switches every convolution form in one program: the same code paths, one
+# compile instead of one a form (what its users, the tests, wait for)
 REDUCED = dict(planner_B=(4,), planner_iterations=200, presets=("tiny",), batch=4, steps=1,
-               sweep_k=2, train_preset="tiny", train_steps=2)
+               sweep_k=2, train_preset="tiny", train_steps=2, forms_together=True)
 
 
 def _wall_map(B: int, n: int = 64):
@@ -130,8 +132,9 @@ def conv_forms_part(p: dict) -> dict:
     """Per preset: the shipped step and, per ``ModelConfig`` field of a convolution form
     chosen on a CPU only, the step with the form the preset does not ship (the
     discriminators' stride-2 convs folded or direct; G's stride-2 and resize convs by phases
-    or direct), timed alternately (each compiled first), and the shipped step's speed over
-    each (above 1: the shipped form pays on this device)."""
+    or direct; the thin convs by taps or direct), timed alternately (each compiled first),
+    and the shipped step's speed over each (above 1: the shipped form pays on this device).
+    With ``forms_together`` one step with every field switched instead."""
     import dataclasses
 
     import bench_model
@@ -148,10 +151,15 @@ def conv_forms_part(p: dict) -> dict:
                  for k, v in bench_model._synthetic_batch(p["batch"], cfg.size).items()}
         runs = {}
         configs = {"shipped": cfg}
-        for field, forms in (("d_conv", train.D_CONVS), ("g_conv", train.G_CONVS),
-                             ("thin_conv", train.THIN_CONVS)):
-            other = next(f for f in forms if f != getattr(cfg, field))
-            configs[f"{field}={other}"] = dataclasses.replace(cfg, **{field: other})
+        others = {field: next(f for f in forms if f != getattr(cfg, field))
+                  for field, forms in (("d_conv", train.D_CONVS), ("g_conv", train.G_CONVS),
+                                       ("thin_conv", train.THIN_CONVS))}
+        if p.get("forms_together"):
+            configs[", ".join(f"{k}={v}" for k, v in others.items())] = dataclasses.replace(
+                cfg, **others)
+        else:
+            for field, other in others.items():
+                configs[f"{field}={other}"] = dataclasses.replace(cfg, **{field: other})
         for label, c in configs.items():
             state = train.init_state(jax.random.key(0), c)
             state, m = train.train_step_jit(state, batch)  # compiles

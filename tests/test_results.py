@@ -119,9 +119,9 @@ def test_gpu_check_runs_in_its_reduced_mode(background):
     assert r["train"]["tiny"]["samples_per_s"] > 0 and r["training"]["finite"]
     assert r["train"]["tiny"]["sweep_k"] == 2  # gpu_check.REDUCED
     forms = r["conv_forms"]["tiny"]
-    # tiny ships D's folded, G's direct and direct thin convs: each variant is the other form
-    assert set(forms["step_s"]) == {"shipped", "d_conv=direct", "g_conv=phases",
-                                     "thin_conv=taps"}
+    # tiny ships D's folded, G's direct and direct thin convs; the reduced mode switches all
+    # three in one program
+    assert set(forms["step_s"]) == {"shipped", "d_conv=direct, g_conv=phases, thin_conv=taps"}
     assert all(t > 0 for t in forms["step_s"].values())
     for k, v in forms["shipped_speedup"].items():
         assert v == pytest.approx(forms["step_s"][k] / forms["step_s"]["shipped"])
