@@ -199,6 +199,12 @@ SECTIONS = [
      "--variants \"direct thin convs\" --out experiments/results/thin_conv/generate",
      "thin_conv/generate/step_variants.md", [],
      "`train.generate`, the heuristic that inference and the planner read."),
+    ("G's inference (`train.generate`) with the step's compiler options against XLA's defaults",
+     "python experiments/step_variants.py --program generate --presets small,paper --rounds 21 "
+     "--variants \"XLA defaults\" --out experiments/results/generate_options",
+     "generate_options/step_variants.md", [],
+     "`generate_options/batch64/step_variants.md` has `small` at batch 64 (docs/model.md, "
+     "\"XLA options\")."),
     ("The train step's parts against PyTorch", "python experiments/step_parts.py",
      "step_parts.md", [], "Whole networks timed in both frameworks side by side, where the "
      "thunk profile below undercounts the convolutions (docs/model.md)."),

@@ -11,8 +11,8 @@ them alike; the medians and their ratios. Also each program's losses after one s
 same state: a variant must not change the maths beyond float rounding (the tests check the
 BatchNorm gradient in float64). ``--program generate`` times ``train.generate`` instead (the
 generator's eval-mode forward pass: the heuristic that ``infer.predict`` and the planner read;
-compiled as ``generate`` compiles it, with XLA's defaults, where a variant names none), and
-checks the mean heuristic instead of the losses. Writes ``step_variants.json`` and ``.md``.
+compiled with the step's options, as ``generate`` is), and checks the mean heuristic instead
+of the losses. Writes ``step_variants.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -60,14 +60,16 @@ def ab(name: str, B: int, rounds: int, variants: list[str], program: str = "trai
         fields, opts = VARIANTS.get(label, ({}, None))
         st = st0.replace(config=dataclasses.replace(base, **fields))
         t = time.perf_counter()
+        # the functions unjitted, so that a variant's options replace the shipped ones (a
+        # jitted function's own compiler options are merged into what ``compile`` is given)
         if program == "generate":
             args[label] = (st, batch["map"], batch["state"], key)
-            progs[label] = train.generate.lower(*args[label]).compile(
-                **({} if opts is None else {"compiler_options": opts}))
+            lowered = jax.jit(train.generate.__wrapped__).lower(*args[label])
         else:
             args[label] = (st, batch)
-            progs[label] = jax.jit(train.train_step).lower(st, batch).compile(
-                compiler_options=train.step_compiler_options() if opts is None else opts)
+            lowered = jax.jit(train.train_step).lower(st, batch)
+        progs[label] = lowered.compile(
+            compiler_options=train.step_compiler_options() if opts is None else opts)
         compile_s[label] = time.perf_counter() - t
     # one call of each first, waited for: the first call of a program pays for more than its
     # work, and a call not waited for would be timed as part of the next one
@@ -96,8 +98,7 @@ def ab(name: str, B: int, rounds: int, variants: list[str], program: str = "trai
                 compile_s=compile_s, first_outputs=outputs,
                 variants={k: dict(config=VARIANTS[k][0], compiler_options=VARIANTS[k][1])
                           for k in variants},
-                shipped_compiler_options=(train.step_compiler_options()
-                                          if program == "train_step" else {}),
+                shipped_compiler_options=train.step_compiler_options(),
                 machine=machine.describe())
 
 

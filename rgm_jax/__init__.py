@@ -35,7 +35,7 @@ _EXPORTS = {
     "init_state": ("rgm_jax.train", "init_state"),
     "init_sweep": ("rgm_jax.train", "init_sweep"),
     "train_step": ("rgm_jax.train", "train_step_jit"),  # the pure one: rgm_jax.train.train_step
-    "generate": ("rgm_jax.train", "generate"),
+    "generate": ("rgm_jax.train", "generate_jit"),  # nestable in a jit: rgm_jax.train.generate
     "recompute_stats": ("rgm_jax.train", "recompute_stats"),
     "sweep_step": ("rgm_jax.train", "sweep_step"),
     "sweep_strategy": ("rgm_jax.train", "sweep_strategy"),

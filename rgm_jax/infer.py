@@ -2,7 +2,7 @@
 
 The model's input encoding lives here (``model_maps``: a map area-resampled to the model's
 size; ``state_images``: start and goal as disks), as do its T outputs for a batch
-(``predict``, on the jitted ``train.generate``) and the heuristic for one map of any size
+(``predict``, on ``train.generate_jit``) and the heuristic for one map of any size
 (``heuristic_for``). Training builds its batches with the same ``state_images``.
 """
 
@@ -12,7 +12,7 @@ import jax
 import numpy as np
 
 from rgm_jax import ground_truth, problems
-from rgm_jax.train import TrainState, generate
+from rgm_jax.train import TrainState, generate_jit
 
 
 def model_maps(occ_BxHxW, size: int) -> np.ndarray:
@@ -48,7 +48,7 @@ def predict(state: TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
         sl = slice(i, i + batch)
         q = state_images(np.asarray(start_Bx2)[sl], np.asarray(goal_Bx2)[sl], s, disk_radius)
         m = occ[sl, ..., None].astype(np.float32)
-        out.append(np.asarray(generate(state, m, q, jax.random.fold_in(key, i), steps))[..., 0])
+        out.append(np.asarray(generate_jit(state, m, q, jax.random.fold_in(key, i), steps))[..., 0])
     return np.concatenate(out, axis=1)
 
 

@@ -461,10 +461,13 @@ def guarded_train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict
     return new, {**m, "finite": finite}
 
 
-# XLA options for every compiled training step. XLA:CPU's YNNPACK fusions off: its own
-# convolution and loop kernels ran the step faster on the 2-core CPU, and float32 sums in
-# them round differently (docs/model.md, "XLA options"; experiments/step_variants.py). An
-# ``xla_cpu_*`` option is read by the CPU compiler alone.
+# XLA options for the model's compiled programs: the training steps and ``generate_jit``.
+# XLA:CPU's YNNPACK fusions off: its own convolution and loop kernels ran them faster on the
+# 2-core CPU (YNNPACK's ran G's inference on one core), and float32 sums in them round
+# differently (docs/model.md, "XLA options"; experiments/step_variants.py). An ``xla_cpu_*``
+# option is read by the CPU compiler alone. A jit with compiler options cannot be nested in
+# another jit, so the functions a caller may jit again (``train_step``, ``generate``) stay
+# plain and their ``*_jit`` twins carry the options.
 STEP_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 
@@ -614,10 +617,16 @@ def recompute_stats(state: TrainState, batches: dict, key: jax.Array) -> TrainSt
 def generate(state: TrainState, map_m, state_q, key, steps: int | None = None):
     """The generator's outputs ``h [steps, B, s, s, 1]`` for a batch (``steps`` None: the
     config's ``infer_steps``), eval-mode BatchNorm (running statistics). Jitted (one compile
-    per config, batch shape and steps)."""
+    per config, batch shape and steps) and nestable in a caller's jit; ``generate_jit`` (what
+    ``rgm_jax.generate`` and ``infer.predict`` call) is the same with the step's compiler
+    options, faster on a CPU, for top-level calls."""
     cfg = state.config
     z = sample_noise(key, map_m.shape[:3] + (1,), cfg.noise)
     h, _ = generator(cfg, steps or cfg.infer_steps).apply(
         {"params": state.g_params, "batch_stats": state.g_stats}, state_q, map_m, z, train=False
     )
     return h
+
+
+generate_jit = jax.jit(generate.__wrapped__, static_argnames="steps",
+                       compiler_options=STEP_COMPILER_OPTIONS)

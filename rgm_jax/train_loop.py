@@ -101,7 +101,7 @@ def _eval_fn(state: TrainState, batch: dict, key: jax.Array) -> dict:
     return dict(bce_t=bce, iou_t=iou, recall_t=recall, on_obstacles_t=on_obst)
 
 
-_eval_jit = jax.jit(_eval_fn)
+_eval_jit = jax.jit(_eval_fn, compiler_options=train.STEP_COMPILER_OPTIONS)  # generate_jit's
 
 
 def _held_out(d: dict, n: int, radius: float) -> dict:
@@ -172,7 +172,7 @@ def _save_figure(path: Path, state: TrainState, ev: dict, key, step: int) -> Non
     from rgm_jax import viz
 
     n = min(4, ev["map"].shape[0])
-    h = np.asarray(train.generate(state, ev["map"][:n], ev["state"][:n], key))[..., 0]
+    h = np.asarray(train.generate_jit(state, ev["map"][:n], ev["state"][:n], key))[..., 0]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     viz.save_recurrent_figure(tmp, ev["map"][:n, ..., 0], ev["state"][:n], h,
