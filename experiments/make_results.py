@@ -198,7 +198,9 @@ SECTIONS = [
      "python experiments/step_variants.py --program generate --presets small,paper --rounds 21 "
      "--variants \"direct thin convs\" --out experiments/results/thin_conv/generate",
      "thin_conv/generate/step_variants.md", [],
-     "`train.generate`, the heuristic that inference and the planner read."),
+     "`train.generate`, the heuristic that inference and the planner read, compiled with XLA's "
+     "defaults as it then was; `thin_conv/generate_jit/step_variants.md` has `small` with the "
+     "step's compiler options, as `generate_jit` compiles it."),
     ("G's inference (`train.generate`) with the step's compiler options against XLA's defaults",
      "python experiments/step_variants.py --program generate --presets small,paper --rounds 21 "
      "--variants \"XLA defaults\" --out experiments/results/generate_options",

@@ -72,7 +72,7 @@ class ModelConfig:
     bn_grad: str = "analytic"  # BatchNorm's gradient: closed form, or "autodiff" (the same math)
     d_conv: str = "space_to_depth"  # D's stride-2 convs folded, or "direct" (the same math)
     g_conv: str = "phases"  # G's stride-2 and resize convs by phases, or "direct" (the same math)
-    thin_conv: str = "taps"  # convs of 1- and 2-channel inputs by taps, or "direct" (the same)
+    thin_conv: str = "taps"  # convs from or to <= 2 channels by taps, or "direct" (the same)
 
     def __post_init__(self):
         for f in ("T", "size"):
