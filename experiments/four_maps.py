@@ -5,7 +5,8 @@ exact optimal path is at least half the map's side (a problem where the heuristi
 do). On each, ``--runs`` seeded runs of RRT*, of HRRT* (heuristic_prob 0.6) with the model's
 heuristic and of HRRT* with the ground truth (the oracle), the same seeds for all three.
 Per run: first-solution iteration and cost, the first iteration within 1, 5 and 10 % of the
-exact optimum, the final cost. Writes experiments/results/four_maps.{json,md} and the figures
+exact optimum; a run stops within 1 % (the tightest of them), so the final cost is known only
+with ``--full-runs``. Writes experiments/results/four_maps.{json,md} and the figures
 four_maps.png (maps and heuristics) and four_maps_box.png (box plots, HRRT* beside RRT*).
 
     python experiments/four_maps.py --checkpoint checkpoints/small --data DATA_DIR
@@ -43,8 +44,11 @@ def pick(sets: dict, fam: str) -> int:
     return int(ok[0]) if len(ok) else int(np.argmax(opt))
 
 
-def stats(x: np.ndarray) -> dict:
-    """Median and quartiles; runs that never got there are inf and count as the largest."""
+def stats(x: np.ndarray) -> dict | None:
+    """Median and quartiles; runs that never got there are inf and count as the largest.
+    None where runs stopped before they could tell (nan: the final cost of stopped runs)."""
+    if np.isnan(x).any():
+        return None
     q1, med, q3 = np.percentile(x, [25, 50, 75], method="nearest")
     return dict(median=float(med), q1=float(q1), q3=float(q3),
                 reached=float(np.isfinite(x).mean()))
@@ -58,6 +62,10 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=4000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="experiments/results")
+    ap.add_argument("--full-runs", action="store_true",
+                    help="every run makes the whole budget, so the final cost is known "
+                    "(default: a run stops within 1 %% of the optimum, the tightest target "
+                    "reported, and its final cost is nan)")
     a = ap.parse_args()
 
     state, meta = checkpoint.load(a.checkpoint)
@@ -68,7 +76,7 @@ def main() -> None:
                        for k in ("occ", "start", "goal", "oracle")})
     occ, start, goal, oracle = ps.occ, ps.start, ps.goal, ps.oracle
     cfg = evaluate.EvalConfig(seeds=a.runs, iterations=a.iterations, seed=a.seed,
-                              ompl_problems=0)
+                              ompl_problems=0, stop_at_target=None if a.full_runs else 1.01)
     res = evaluate.evaluate_problems(state, ps, jax.random.key(a.seed), cfg=cfg,
                                      methods=METHODS, disk_radius=checkpoint.disk_radius(meta))
     scores = to_json(res.scores)
@@ -86,7 +94,8 @@ def main() -> None:
     summ = dict(date=datetime.datetime.now().isoformat(timespec="seconds"),
                 machine=machine.describe(),
                 checkpoint=dict(path=a.checkpoint, step=meta["step"]), runs=a.runs,
-                iterations=a.iterations, heuristic_prob=cfg.heuristic_prob, problems=rows)
+                iterations=a.iterations, heuristic_prob=cfg.heuristic_prob,
+                stop_at_target=cfg.stop_at_target, problems=rows)
     summ = to_json(summ)
     write_json_atomic(out / "four_maps.json", summ)
     (out / "four_maps.md").write_text(markdown(summ))

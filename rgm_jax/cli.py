@@ -131,7 +131,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
     if a.train and a.checkpoint:
         raise ValueError("pass --train or --checkpoint, not both")
     over = dict(per_family=a.per_family, seeds=a.seeds, iterations=a.iterations,
-                train_steps=a.steps)
+                train_steps=a.steps, full_runs=a.full_runs or None)
     cfg = dataclasses.replace(demo.DemoConfig(),
                               **{k: v for k, v in over.items() if v is not None})
     s = demo.run_demo(a.out, train=a.train, checkpoint=a.checkpoint, cfg=cfg,
@@ -283,7 +283,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
     state, meta = checkpoint.load(a.checkpoint)
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
                               heuristic_prob=a.heuristic_prob, heuristic_mode=a.heuristic_mode,
-                              ompl_problems=a.ompl_problems)
+                              ompl_problems=a.ompl_problems,
+                              stop_at_target=None if a.full_runs else 1.05)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
         gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
@@ -429,6 +430,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--ompl-problems", type=int, default=4,
                     help="problems per set also run with OMPL's RRTstar (0: none)")
+    ev.add_argument("--full-runs", action="store_true",
+                    help="every run makes the whole budget (default: a run stops within 5 %% "
+                    "of its optimum, the last target reported; its final cost and tighter "
+                    "targets are then not known)")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(fn=cmd_eval)
 
@@ -443,6 +448,9 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--per-family", type=int, help="problems per unseen family (default 16)")
     de.add_argument("--seeds", type=int, help="runs per problem and method (default 8)")
     de.add_argument("--iterations", type=int, help="planner budget (default 3000)")
+    de.add_argument("--full-runs", action="store_true",
+                    help="every run makes the whole budget, so the convergence figure goes "
+                    "below 5 %% of the optimum (default: runs stop there)")
     de.add_argument("--no-progress", action="store_true")
     de.set_defaults(fn=cmd_demo)
 

@@ -37,6 +37,9 @@ class DemoConfig:
     iterations: int = 3000
     tree_iterations: int = 600  # the tree pictures: where each planner put its nodes early on
     featured: int = 2  # problems per family drawn with their trees
+    # runs stop within 5 % of the optimum, as the evaluation's (EvalConfig.stop_at_target);
+    # False: every run makes the whole budget (the convergence figure below 5 %)
+    full_runs: bool = False
     train_steps: int = 300  # with train=True
     seed: int = 0
     preset: str = "small"  # data, model and run presets (tests use "tiny")
@@ -119,6 +122,8 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     fams = list(sets)
     ecfg = evaluate.EvalConfig(seeds=cfg.seeds, iterations=cfg.iterations, seed=cfg.seed,
                                ompl_problems=0)
+    if cfg.full_runs:
+        ecfg = dataclasses.replace(ecfg, stop_at_target=None)
 
     t0 = time.perf_counter()
     summ, raw = eval_suite.run(state, sets, ecfg, disk_radius=radius, methods=METHODS,
@@ -130,7 +135,8 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     cat = lambda k: np.concatenate([getattr(sets[f], k) for f in fams])  # noqa: E731
     occ, start, goal, oracle = cat("occ"), cat("start"), cat("goal"), cat("oracle")
     fam_of = np.concatenate([[f] * len(sets[f]) for f in fams])
-    figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz)
+    figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz,
+                       ecfg.stop_at_target)
     times["figures_s"] = time.perf_counter() - t0
     summary = to_json(dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"),
@@ -143,13 +149,15 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     return summary
 
 
-def _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz) -> list[str]:
+def _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz,
+             stop_at: float | None) -> list[str]:
     from rgm_jax.planner import plan_batch
 
     idx = np.concatenate([np.flatnonzero(fam_of == f)[:cfg.featured] for f in fams])
     trees = {}
     for m in ("rrt_star", "hrrt_star"):
-        pc = evaluate.planner_config(m, evaluate.EvalConfig(iterations=cfg.tree_iterations))
+        pc = evaluate.planner_config(m, evaluate.EvalConfig(iterations=cfg.tree_iterations,
+                                                            stop_at_target=None))
         pc = pc.replace(keep_tree=True, max_path=None, record_every=cfg.tree_iterations)
         h = res.heuristic[idx] if pc.uses_heuristic else None
         trees[m] = jax.device_get(plan_batch(occ[idx], start[idx], goal[idx], h,
@@ -161,7 +169,7 @@ def _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz) -> list
     viz.save_convergence(out / "convergence.png",
                          {LABELS[m]: r.cost_curve / res.opt_cost[None, :, None]
                           for m, r in res.runs.items()},
-                         cfg.iterations)
+                         cfg.iterations, stop_at)
     panels = {title: {LABELS[m]: {f: k(r)[:, fam_of == f].ravel() for f in fams}
                       for m, r in res.runs.items()}
               for title, k in (("first solution", lambda r: r.first_iter),
@@ -217,7 +225,9 @@ def report(s: dict) -> str:
                      "tree (grey), the best path (green).",
         "convergence.png": "Best cost / exact optimum against iterations: median over every "
                            "problem and seed, shaded between the quartiles (a run without a "
-                           "path yet counts as infinite).",
+                           "path yet counts as infinite; runs stop within 5 % of the optimum "
+                           "unless the demo ran with --full-runs, so a curve at the dashed "
+                           "line is at or below it).",
         "boxes.png": "Iterations to the first solution and to within 5 % of the optimum per "
                      "family (runs that never got there drawn at the budget).",
     }

@@ -285,18 +285,22 @@ def markdown(summ) -> str:
                   "Milliseconds per problem, means over the group's problems. Model: the "
                   "generator's T passes, one problem at a time and in batches of up to 64. "
                   "Planner: wall time per iteration of one run (the batched call's time, "
-                  "compilation left out, over its runs and iterations: all of this machine's "
-                  "cores at once) x the problem's restricted mean iterations. Net saved: RRT*'s "
+                  "compilation left out, over the iterations its runs made: all of this "
+                  "machine's cores at once) x the problem's restricted mean iterations. "
+                  "Iterations a run made: the mean over runs (the budget, less where runs "
+                  "stopped at their target). Net saved: RRT*'s "
                   "planner time less HRRT*'s less the model's batch-1 time; > 0 is a gain.", "",
                   "| group | model batch 1 / batched | us per iteration RRT* / HRRT* | "
+                  "iterations a run made RRT* / HRRT* | "
                   "planner to first RRT* / HRRT* | planner to 5 % RRT* / HRRT* | "
                   "net saved first | net saved 5 % | share with net gain 5 % |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for n, t in times.items():
-            us = t["iteration_us"]
+            us, ran = t["iteration_us"], t.get("iterations_run") or {}
             lines.append(
                 f"| {n} | {ms(t['inference_batch1_s'])} / {ms(t['inference_batched_s'])} | "
                 f"{_f(us.get('rrt_star'), '{:.1f}')} / {_f(us.get('hrrt_star'), '{:.1f}')} | "
+                f"{_f(ran.get('rrt_star'), '{:.0f}')} / {_f(ran.get('hrrt_star'), '{:.0f}')} | "
                 f"{ms(t['rrt_first_s'])} / {ms(t['hrrt_first_s'])} | "
                 f"{ms(t['rrt_near_optimal_s'])} / {ms(t['hrrt_near_optimal_s'])} | "
                 f"{ms(t['net_saved_first_s'])} | {ms(t['net_saved_near_optimal_s'])} | "

@@ -39,6 +39,7 @@ import numpy as np
 
 from rgm_jax import data, geometry, ground_truth, infer, stats, timing, train
 from rgm_jax.planner import PlannerConfig, plan_batch
+from rgm_jax.planner.rrt import UNKNOWN
 from rgm_jax.results import (
     ByDifficulty,
     GainRatio,
@@ -71,6 +72,12 @@ class EvalConfig:
     # check on the RRT* baseline; its hit iterations are known to ``ompl_record_every``.
     ompl_problems: int = 4
     ompl_record_every: int = 20
+    # A run stops once within this ratio of its optimum, the last target the summaries
+    # report, and hands its slot to the next run (PlannerConfig.stop_at_target): the
+    # iterations past it change nothing reported but the final cost, the cost curve and the
+    # tighter targets, which come back nan. None: every run makes the whole budget (the
+    # convergence plots, the final costs).
+    stop_at_target: float | None = 1.05
 
     def __post_init__(self):
         if not (isinstance(self.iterations, int) and self.iterations > 0
@@ -80,6 +87,10 @@ class EvalConfig:
         if 1.05 not in self.target_ratios:
             raise ValueError(f"EvalConfig.target_ratios={self.target_ratios}: must hold 1.05 "
                              "(the near-optimal speedup is to within 5 %)")
+        if self.stop_at_target is not None and self.stop_at_target not in self.target_ratios:
+            raise ValueError(f"EvalConfig.stop_at_target={self.stop_at_target}: None or one of "
+                             f"target_ratios {self.target_ratios} (a run stops at a target "
+                             "it reports)")
         if self.seeds < 1 or self.ompl_problems < 0 or self.iterations % self.ompl_record_every:
             raise ValueError("EvalConfig: seeds >= 1, ompl_problems >= 0, and iterations a "
                              "multiple of ompl_record_every")
@@ -129,14 +140,16 @@ def planner_config(algorithm: str, cfg: EvalConfig) -> PlannerConfig:
                          max_nodes=cfg.iterations + 1, step=cfg.step,
                          heuristic_prob=cfg.heuristic_prob, heuristic_mode=cfg.heuristic_mode,
                          heuristic_threshold=cfg.threshold, target_ratios=cfg.target_ratios,
-                         keep_tree=False, max_path=2)
+                         stop_at_target=cfg.stop_at_target, keep_tree=False, max_path=2)
 
 
 def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algorithm: str,
                   cfg: EvalConfig, key: jax.Array) -> Runs:
     """``cfg.seeds`` runs of ``algorithm`` on each of the B problems in one batched call, timed
     with its compilation left out. The keys depend only on ``key``, so two algorithms given
-    the same key see the same seeds."""
+    the same key see the same seeds. With ``cfg.stop_at_target`` a run ends at that target
+    (its first-path and target iterations are the full run's, bit for bit); what it did not
+    run to see is nan: its final cost, its cost curve past the stop, the tighter targets."""
     B = len(occ_BxHxW)
     keys = jax.random.split(key, (cfg.seeds, B))
     pc = planner_config(algorithm, cfg)
@@ -144,12 +157,21 @@ def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algori
     r, run_s, _ = timing.timed(plan_batch, occ_BxHxW, start_Bx2, goal_Bx2, heur, keys, pc,
                                opt_cost_B=np.asarray(opt_B, np.float32))
     r = jax.device_get(r)
-    never = lambda it: np.where(np.asarray(it) < 0, np.inf, np.asarray(it, np.float64))  # noqa: E731
-    return Runs(first_iter=never(r.first_iter), first_cost=np.asarray(r.first_cost),
-                final_cost=np.asarray(r.cost), success=np.asarray(r.success),
-                hit=never(r.hit_iter), cost_curve=np.asarray(r.cost_curve),
-                iter_s=np.full(B, run_s / (cfg.seeds * B * cfg.iterations)),
-                target_ratios=tuple(cfg.target_ratios))
+
+    def its(it):  # -1: not within the budget (censored: inf); UNKNOWN: not run to see (nan)
+        it = np.asarray(it)
+        return np.where(it == UNKNOWN, np.nan, np.where(it < 0, np.inf, it.astype(np.float64)))
+
+    done = np.asarray(r.done_iter)
+    stopped = done < cfg.iterations
+    # A slot takes its next run at the end of a record chunk: the chunk's time is the run's.
+    made = -(-done // pc.record_every) * pc.record_every
+    return Runs(first_iter=its(r.first_iter), first_cost=np.asarray(r.first_cost),
+                final_cost=np.where(stopped, np.nan, np.asarray(r.cost)),
+                success=np.asarray(r.success), hit=its(r.hit_iter),
+                cost_curve=np.asarray(r.cost_curve),
+                iter_s=np.full(B, run_s / max(int(made.sum()), 1)),
+                iters_run=done.astype(np.int64), target_ratios=tuple(cfg.target_ratios))
 
 
 def ompl_runs(occ_BxHxW, start_Bx2, goal_Bx2, opt_B, cfg: EvalConfig, seed: int) -> Runs:
@@ -301,7 +323,8 @@ DIFFICULTY = (("easy (< 300)", 0, 300), ("medium (300-1000)", 300, 1000),
 def timing_summary(res: SetResult, budget: int) -> Timing | None:
     """Seconds per problem (means over problems): the model's inference, batched and at
     batch 1; RRT*'s and HRRT*'s planner time to a first path and to within 5 % (a problem's
-    restricted mean iterations x its measured seconds per iteration); and the net time HRRT*
+    restricted mean iterations x its measured seconds per iteration, the batched call's time
+    over the iterations its runs made, which ``iterations_run`` gives); and the net time HRRT*
     saves, RRT*'s planner time less HRRT*'s less the model's batch-1 time (one problem planned
     as it comes). None without both methods' runs or the model's times."""
     if not {"rrt_star", "hrrt_star"} <= set(res.runs) or res.infer1_s is None:
@@ -319,7 +342,9 @@ def timing_summary(res: SetResult, budget: int) -> Timing | None:
         rrt_near_optimal_s=float(np.mean(rn)), hrrt_near_optimal_s=float(np.mean(hn)),
         net_saved_first_s=float(np.mean(rf - hf - res.infer1_s)),
         net_saved_near_optimal_s=float(np.mean(net_n)),
-        net_positive_near_optimal=float(np.mean(net_n > 0)))
+        net_positive_near_optimal=float(np.mean(net_n > 0)),
+        iterations_run={m: float(np.mean(r.iters_run)) for m, r in res.runs.items()
+                        if r.iters_run is not None})
 
 
 def summarise(res: SetResult, key: jax.Array, cfg: EvalConfig = EvalConfig(),

@@ -84,13 +84,18 @@ class Runs:
 
     first_iter: np.ndarray  # [S, B] iterations to a first path
     first_cost: np.ndarray  # [S, B]
-    final_cost: np.ndarray  # [S, B]
+    final_cost: np.ndarray  # [S, B] cost at the budget (nan: the run stopped at its target)
     success: np.ndarray  # [S, B] bool: a path at the end
-    hit: np.ndarray  # [S, B, R] iterations to a cost <= target_ratios[r] x the optimum
+    # [S, B, R] iterations to a cost <= target_ratios[r] x the optimum (nan: the run stopped
+    # at a looser target first, so whether it would have come this close is not known)
+    hit: np.ndarray
     # [B] wall seconds per iteration of one run: the batched call's time (compilation left
-    # out) over its S x B x iterations; nan where not timed (OMPL's runs)
+    # out) over the iterations its runs made; nan where not timed (OMPL's runs)
     iter_s: np.ndarray
-    cost_curve: np.ndarray | None = None  # [S, B, C] best cost every record_every iterations
+    # [S, B, C] best cost every record_every iterations (nan past a run's stop)
+    cost_curve: np.ndarray | None = None
+    # [S, B] iterations each run made (the budget, or fewer where it stopped at its target)
+    iters_run: np.ndarray | None = None
     target_ratios: tuple[float, ...] = struct.field(pytree_node=False, default=(1.01, 1.05, 1.1))
 
     def hit_at(self, ratio: float) -> np.ndarray:
@@ -116,7 +121,7 @@ class Runs:
 
 
 _ARRAY_FIELDS = ("first_iter", "first_cost", "final_cost", "success", "hit", "iter_s",
-                 "cost_curve")
+                 "cost_curve", "iters_run")
 
 
 @struct.dataclass
@@ -241,6 +246,9 @@ class Timing:
     net_saved_first_s: float
     net_saved_near_optimal_s: float
     net_positive_near_optimal: float  # share of problems whose net time saved is > 0
+    # method -> iterations a run made, mean over runs (the budget unless runs stopped at
+    # their target): what iteration_us divides the planner's time by
+    iterations_run: dict[str, float] | None = None
 
 
 @struct.dataclass

@@ -164,18 +164,35 @@ def save_demo_trees(path, occ_BxHxW, start_Bx2, goal_Bx2, h_BxSxS, results: dict
     plt.close(fig)
 
 
-def save_convergence(path, ratio: dict, iterations: int) -> None:
+def _held(r_NxR: np.ndarray) -> np.ndarray:
+    """Each row's records with its nan tail (records past a run's stop) filled by its last
+    record."""
+    idx = np.where(np.isnan(r_NxR), 0, np.arange(r_NxR.shape[1]))
+    return np.take_along_axis(r_NxR, np.maximum.accumulate(idx, axis=1), axis=1)
+
+
+def save_convergence(path, ratio: dict, iterations: int, stop_at: float | None = None) -> None:
     """Best cost / optimum against iterations: ``ratio[label] = [S, B, R]`` (inf: no path
-    yet), the median over runs and problems with the interquartile band."""
+    yet), the median over runs and problems with the interquartile band.
+
+    ``stop_at``: the runs stopped once within this ratio (nan records from then on). A run
+    still going at a record is above it, a stopped one at or below it, so a quantile above it
+    is exact and one at or below it is drawn at the line."""
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, r in ratio.items():
         r = np.asarray(r, np.float64).reshape(-1, np.shape(r)[-1])
+        r = _held(r) if stop_at is None else np.where(np.isnan(r), stop_at, r)
         x = np.arange(1, r.shape[1] + 1) * iterations / r.shape[1]
         q1, med, q3 = np.percentile(r, [25, 50, 75], axis=0, method="nearest")  # inf-safe
+        if stop_at is not None:
+            q1, med, q3 = (np.maximum(q, stop_at) for q in (q1, med, q3))
         line, = ax.plot(x, np.where(np.isfinite(med), med, np.nan), label=label)
         ok = np.isfinite(q3)
         ax.fill_between(x[ok], q1[ok], q3[ok], color=line.get_color(), alpha=0.2)
     ax.axhline(1.05, color="k", lw=0.8, ls="--")
+    if stop_at is not None:
+        ax.text(0.99, stop_at, f"runs stop at {stop_at:g}: at or below not run", fontsize=7,
+                ha="right", va="bottom", transform=ax.get_yaxis_transform())
     ax.set_xlabel("iterations")
     ax.set_ylabel("best cost / exact optimum")
     ax.set_ylim(0.98, 2.0)

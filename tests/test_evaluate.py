@@ -116,8 +116,14 @@ def test_planning_with_an_oracle_heuristic():
         assert r.first_iter.shape == r.near_optimal.shape == (4, 2)
         ok = r.success
         assert ok.mean() > 0.5 and np.all(np.isfinite(r.first_iter[ok]))
-        assert np.all((r.final_cost >= opt - 1e-3)[ok])  # never below the exact optimum
-        assert np.all(r.hit_at(1.01) >= r.near_optimal)
+        assert np.all((r.first_cost >= opt - 1e-3)[ok])  # never below the exact optimum
+        # runs stop within 5 % (the default): what they did not run to see is nan, not filled
+        stopped = r.iters_run < cfg.iterations
+        assert stopped.any() and np.all(r.iters_run[stopped] == r.near_optimal[stopped])
+        assert np.all((np.isinf(r.near_optimal) | (r.near_optimal == cfg.iterations))[~stopped])
+        assert np.isnan(r.final_cost[stopped]).all() and not np.isnan(r.final_cost[~stopped]).any()
+        tight = r.hit_at(1.01)
+        assert np.all(np.isnan(tight) | (tight == r.near_optimal)) and np.isnan(tight).any()
         assert np.all(r.near_optimal >= r.hit_at(1.1)) and np.all(r.hit_at(1.1) >= r.first_iter)
         assert r.iter_s.shape == (2,) and np.all(r.iter_s > 0)
     # the narrow corridor round the wall is where the optimum lies: sampling it is faster

@@ -443,3 +443,81 @@ def test_common_random_numbers_pair_the_algorithms():
     np.testing.assert_array_equal(informed.first_iter, rrt_.first_iter)
     np.testing.assert_array_equal(informed.first_cost, rrt_.first_cost)
     assert not np.array_equal(informed.cost_curve, rrt_.cost_curve)  # then they part
+
+
+def test_buffer_prefixes_for_any_buffer_size():
+    """The used-prefix work (cost update, fallback scans) halves any buffer, odd ones too
+    (callers size buffers iterations + 1): a 6001-slot buffer early in a run works on 256."""
+    from rgm_jax.planner import tree as tree_mod
+
+    assert tree_mod._prefixes(6001) == (6001, 4096, 2048, 1024, 512, 256)
+    assert tree_mod._prefixes(2048) == (2048, 1024, 512, 256)
+    assert tree_mod._prefixes(2049) == (2049, 2048, 1024, 512, 256)
+    assert tree_mod._prefixes(200) == (200,)
+    size = jax.jit(lambda n: tree_mod.on_used(n, 6001, lambda S: jnp.int32(S)))
+    assert [int(size(n)) for n in (1, 256, 257, 4096, 4097, 6001)] == [256, 256, 512, 4096,
+                                                                          6001, 6001]
+
+    def width(parent, edge, run, root):  # the prefix the flat doubling was handed, per slot
+        return jnp.full(parent.shape, parent.shape[0], jnp.float32)
+
+    B = 2
+    got = tree_mod._on_prefix(width, jnp.zeros((B, 6001), jnp.int32), jnp.zeros((B, 6001)),
+                              jnp.array([True, False]), jnp.array([300, 5000]))
+    assert float(got[0, 0]) == B * 512  # the running row's 300 nodes; the idle row's ignored
+    assert float(got[0, 600]) == 0
+
+
+def test_results_do_not_depend_on_the_buffer_while_the_tree_fits():
+    keys = jax.random.split(jax.random.key(6), len(OCC))
+    cfg = CFG.replace(iterations=400)
+    res = [jax.device_get(plan_batch(OCC, START, GOAL, None, keys, cfg.replace(max_nodes=N),
+                                     opt_cost_B=OPT)) for N in (2048, 2049, 6001)]
+    for r in res[1:]:
+        for f in ("cost", "first_iter", "first_cost", "cost_curve", "hit_iter", "nodes",
+                  "n_checks", "n_truncated", "n_scans", "path_len"):
+            np.testing.assert_array_equal(getattr(r, f), getattr(res[0], f), err_msg=f)
+        n = int(res[0].nodes.max())
+        assert n < 2048
+        for f in ("x", "y", "parent", "cost", "goal_dist"):
+            np.testing.assert_array_equal(getattr(r.tree, f)[:, :n],
+                                          getattr(res[0].tree, f)[:, :n], err_msg=f)
+
+
+@pytest.mark.parametrize("alg,ratio", [("rrt", 1.4), ("rrt_star", 1.05), ("hrrt_star", 1.05),
+                                       ("informed_rrt_star", 1.05),
+                                       ("hrrt_star_informed", 1.05)])
+def test_stop_at_target_keeps_the_full_runs_hits(alg, ratio):
+    """A run stopped within ``ratio`` of its optimum (its slot refilled) reports the full
+    run's first-path and target iterations bit for bit, and marks what it did not run to see.
+    (RRT never rewires, so within 5 % is rare for it: it stops at a looser target.)"""
+    T = 1500 if alg == "rrt" else 800  # budgets within which some runs stop and some don't
+    cfg = PlannerConfig(algorithm=alg, iterations=T, max_nodes=T + 1, step=3.0, chunk=4,
+                        keep_tree=False, max_path=2, target_ratios=(1.01, ratio, 2.0))
+    heur = np.stack([geometry.corridor(o, s, g, 0.2) for o, s, g in zip(OCC, START, GOAL,
+                                                                         strict=True)])
+    h = heur.astype(np.float32) if cfg.uses_heuristic else None
+    keys = jax.random.split(jax.random.key(8), (4, len(OCC)))
+    full = jax.device_get(plan_batch(OCC, START, GOAL, h, keys, cfg, opt_cost_B=OPT))
+    stop = jax.device_get(plan_batch(OCC, START, GOAL, h, keys,
+                                     cfg.replace(stop_at_target=ratio), opt_cost_B=OPT))
+    for f in ("success", "first_iter", "first_cost"):
+        np.testing.assert_array_equal(getattr(stop, f), getattr(full, f), err_msg=f)
+    hit = full.hit_iter[..., 1]
+    np.testing.assert_array_equal(stop.hit_iter[..., 1:], full.hit_iter[..., 1:])
+    early = hit > 0
+    assert 4 <= early.sum() < early.size - 1, "the test needs runs that stop and runs that don't"
+    np.testing.assert_array_equal(stop.done_iter, np.where(early, hit, cfg.iterations))
+    # within 1 %: known where reached by the stop, else UNKNOWN (never a silent -1)
+    tight = full.hit_iter[..., 0]
+    same = ~early | (tight == hit)
+    np.testing.assert_array_equal(stop.hit_iter[..., 0][same], tight[same])
+    assert (stop.hit_iter[..., 0][~same] == rrt.UNKNOWN).all() and (~same).any()
+    # the records up to the stop are the full runs'; the later ones (and the one of the
+    # chunk it stopped in) are nan
+    made = (np.arange(full.cost_curve.shape[-1]) + 1) * 100 <= stop.done_iter[..., None]
+    np.testing.assert_array_equal(stop.cost_curve[made], full.cost_curve[made])
+    assert np.isnan(stop.cost_curve[~made]).all() and (~made).any()
+    np.testing.assert_array_equal(stop.cost[~early], full.cost[~early])
+    bound = np.float32(ratio) * np.broadcast_to(OPT.astype(np.float32), early.shape)
+    assert (stop.cost[early] <= bound[early]).all()

@@ -32,7 +32,7 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
         return rrt.problem(occ_BxHxW[b], start_Bx2[b], goal_Bx2[b], h, opt_B[b], cfg)
 
     chunk = cfg.chunk or (8 if jax.default_backend() == "cpu" else S * B)
-    if cfg.stop_at_first and cfg.refill and chunk < S * B:
+    if cfg.stops_early and cfg.refill and chunk < S * B:
         res = _refilled(prob, b_R, k_R, chunk, cfg)
     else:
         res = jax.lax.map(lambda a: rrt.plan_problem(prob(a[0]), a[1], cfg), (b_R, k_R),
@@ -44,7 +44,7 @@ def _core(occ_BxHxW, start_Bx2, goal_Bx2, heur_BxHxW, keys, opt_B, cfg: PlannerC
 
 def _refilled(prob, b_R, k_R, C: int, cfg: PlannerConfig) -> PlanResult:
     """Every row's run, ``C`` at a time, each slot taking the next row as soon as its run is
-    over: runs that stop at their first path vary in length many times over, and a fixed
+    over: runs that stop early vary in length many times over, and a fixed
     chunk would run until its slowest run ends. A row's result depends on its own inputs
     only, so it is the result ``lax.map`` over chunks gives. ``prob(b)`` builds problem b's
     ``rrt.Problem``."""

@@ -41,6 +41,11 @@ class PlannerConfig:
     informed_tries: int = 8  # rejection tries for ellipse samples that fall off the map
     record_every: int = 100
     stop_at_first: bool = False  # stop (done = True) at the first solution, as RRT ground truth
+    # Stop a run once its best cost is within this ratio of its problem's optimum (opt_cost;
+    # runs without a finite one never stop): the evaluation's last reported target, so the
+    # iterations past it, which it would discard, are never run. What such a run cannot know
+    # is marked in its result (rrt.finish): later records NaN, unreached targets UNKNOWN.
+    stop_at_target: float | None = None
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)  # iterations to cost <= r * optimum
     # How a rewire's cost drop reaches the subtree (both exact): "relax" pushes it down one
     # level per round from the rewired nodes; "doubling" re-sums every path by pointer jumping.
@@ -57,9 +62,9 @@ class PlannerConfig:
     # small chunks keep the buffers in cache (docs/planner.md has the measurements).
     # None: 8 on a CPU, the whole batch on an accelerator (its lanes want width).
     chunk: int | None = None
-    # With stop_at_first, a run that is done hands its slot in the chunk to the next run
-    # waiting (batch.py), where a chunk would otherwise run until its slowest run ends.
-    # The same results either way.
+    # A run that stops early (stop_at_first, stop_at_target) hands its slot in the chunk to
+    # the next run waiting (batch.py), where a chunk would otherwise run until its slowest
+    # run ends. The same results either way.
     refill: bool = True
     # What comes back: the final tree (N x 7 numbers a run) and a path buffer of max_path
     # points (None: max_nodes + 1, never cut). 50 ground-truth runs x 256 problems of 20 k
@@ -108,8 +113,18 @@ class PlannerConfig:
             bad("heuristic_threshold", "must be in [0, 1)")
         if self.cost_update not in ("relax", "doubling"):
             bad("cost_update", "must be 'relax' or 'doubling'")
+        if self.stop_at_target is not None and not (
+                isinstance(self.stop_at_target, int | float)
+                and not isinstance(self.stop_at_target, bool)
+                and math.isfinite(self.stop_at_target) and self.stop_at_target >= 1.0):
+            bad("stop_at_target", "must be None or a finite ratio >= 1")
         if any(not (r >= 1.0) for r in self.target_ratios):
             bad("target_ratios", "every ratio must be >= 1")
+
+    @property
+    def stops_early(self) -> bool:
+        """Whether a run may end before its budget (its slot can then take the next run)."""
+        return self.stop_at_first or self.stop_at_target is not None
 
     @property
     def rewires(self) -> bool:

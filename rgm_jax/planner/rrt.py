@@ -2,8 +2,9 @@
 
 ``plan_one`` runs a static number of iterations in record chunks (``record``, a ``fori_loop``
 of iterations), so ``vmap`` over problems and seeds is free; a problem that is ``done``
-(``stop_at_first``) or whose buffer is full simply stops changing. With ``stop_at_first`` the
-chunks run in a while loop that ends once every run vmapped together is done; ``batch.py``
+(``stop_at_first``, ``stop_at_target``) or whose buffer is full simply stops changing. When
+runs can stop early the chunks run in a while loop that ends once every run vmapped together
+is done; ``batch.py``
 drives ``start_run`` / ``record`` / ``finish`` itself to refill the slots of runs that are
 over. ``plan_batch`` in ``batch.py`` is the checked entry point.
 """
@@ -23,6 +24,9 @@ from rgm_jax.planner.rowwise import rowwise
 from rgm_jax.planner.tree import Tree, empty_tree, extract_path, on_used, path_costs, relax_subtrees
 
 INF = jnp.float32(jnp.inf)
+# hit_iter of a run that stopped early (stop_at_first, stop_at_target) before it came within
+# that target: whether it would have within the budget is not known (-1 says it never did).
+UNKNOWN = -2
 REWIRE_EPS = 1e-6  # a rewire must gain more than this, so float ties can never close a cycle
 
 
@@ -36,8 +40,10 @@ class PlanResult:
     path_len: jax.Array  # [] i32, points on the path (0 without one; > P: ``path`` is cut)
     first_iter: jax.Array  # [] i32, iterations done when the first path appeared (-1: never)
     first_cost: jax.Array  # [] f32, cost of the first path (inf: never)
-    cost_curve: jax.Array  # [iterations // record_every] f32, best cost after each record
+    cost_curve: jax.Array  # [iterations // record_every] f32, best cost after each record (NaN:
+    #                        a record the run did not make, as it stopped before its end)
     hit_iter: jax.Array  # [len(target_ratios)] i32, first iteration with cost <= r * optimum
+    #                      (-1: not within the budget; UNKNOWN: the run stopped before it did)
     done_iter: jax.Array  # [] i32, iteration at which the run stopped (iterations if it ran out)
     nodes: jax.Array  # [] i32, tree nodes used
     n_checks: jax.Array  # [] i32, segment collision checks made
@@ -394,7 +400,12 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     ratios = jnp.asarray(cfg.target_ratios, jnp.float32)
     hit_now = (best_cost <= ratios * opt_cost) & (state.hit_iter < 0)
     hit_iter = jnp.where(hit_now, it, state.hit_iter)
-    stop = (state.done_iter < 0) & (found & cfg.stop_at_first)
+    stop_now = found & cfg.stop_at_first
+    if cfg.stop_at_target is not None:
+        # the same float32 product as hit_iter's, so a stop at a target is that target's hit
+        stop_now |= jnp.isfinite(opt_cost) & (
+            best_cost <= jnp.float32(cfg.stop_at_target) * opt_cost)
+    stop = (state.done_iter < 0) & stop_now
     done_iter = jnp.where(stop, it, state.done_iter)
     return _State(
         tree=tree,
@@ -501,15 +512,22 @@ def record(run: Run, p: Problem, key: jax.Array, cfg: PlannerConfig) -> Run:
 
 
 def run_over(run: Run, cfg: PlannerConfig) -> jax.Array:
-    """Whether the run has nothing left to do: its budget is spent, or it stopped at its
-    first path (``stop_at_first``)."""
+    """Whether the run has nothing left to do: its budget is spent, or it stopped early
+    (``stop_at_first``, ``stop_at_target``)."""
     return (run.r >= cfg.iterations // cfg.record_every) | (run.state.done_iter >= 0)
 
 
 def finish(run: Run, p: Problem, cfg: PlannerConfig) -> PlanResult:
     state = run.state
-    # Records a run that stopped early never made carry its final best cost.
-    curve = jnp.where(jnp.arange(run.curve.shape[0]) < run.r, run.curve, state.best_cost)
+    # A run that stopped early did not make its later records and cannot tell whether it
+    # would have reached the targets it had not: say so rather than fill them in. Record c is
+    # the best cost after (c + 1) record_every iterations, so the record of the chunk the run
+    # stopped in is not made either.
+    early = (state.done_iter >= 0) & (state.done_iter < cfg.iterations)
+    upto = jnp.where(early, state.done_iter, cfg.iterations)
+    made = (jnp.arange(run.curve.shape[0]) + 1) * cfg.record_every <= upto
+    curve = jnp.where(made, run.curve, jnp.nan)
+    hit_iter = jnp.where(early & (state.hit_iter < 0), UNKNOWN, state.hit_iter)
     found = jnp.isfinite(state.best_cost)
     path, path_len = extract_path(state.tree, state.best_node, p.goal, found, cfg.max_path)
     return PlanResult(
@@ -520,7 +538,7 @@ def finish(run: Run, p: Problem, cfg: PlannerConfig) -> PlanResult:
         first_iter=state.first_iter,
         first_cost=state.first_cost,
         cost_curve=curve,
-        hit_iter=state.hit_iter,
+        hit_iter=hit_iter,
         done_iter=jnp.where(state.done_iter < 0, cfg.iterations, state.done_iter),
         nodes=state.tree.n,
         n_checks=state.n_checks,
@@ -549,9 +567,10 @@ def plan_one(
 def plan_problem(p: Problem, key: jax.Array, cfg: PlannerConfig) -> PlanResult:
     """``plan_one`` on a ``Problem`` already built."""
     run = start_run(p, cfg)
-    if cfg.stop_at_first:
-        # Runs that stop at their first path (RRT ground truth) leave the loop once every
-        # run vmapped beside them is done (``batch.py`` refills their slots instead).
+    if cfg.stops_early:
+        # Runs that stop early (at their first path, as RRT ground truth, or at a target)
+        # leave the loop once every run vmapped beside them is done (``batch.py`` refills
+        # their slots instead).
         run = jax.lax.while_loop(lambda r: ~run_over(r, cfg), lambda r: record(r, p, key, cfg),
                                  run)
     else:

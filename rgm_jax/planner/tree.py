@@ -89,10 +89,15 @@ def _path_costs(parent_N, edge_N, run, root_N):
 
 
 def _prefixes(N: int) -> tuple[int, ...]:
-    """Buffer prefixes the cost update may work on: N, N/2, N/4, ... down to 256 slots."""
+    """Buffer prefixes the cost update and the fallback scans may work on: ``N``, then every
+    power of two below it down to 256 slots. Any ``N`` (callers size buffers ``iterations + 1``,
+    which is odd), so a run's early iterations work on a short prefix whatever its buffer."""
     sizes = [N]
-    while sizes[-1] % 2 == 0 and sizes[-1] // 2 >= 256:
-        sizes.append(sizes[-1] // 2)
+    p = 1 << max(N - 1, 1).bit_length()  # the smallest power of two >= N
+    while p // 2 >= 256:
+        p //= 2
+        if p < N:
+            sizes.append(p)
     return tuple(sizes)
 
 
