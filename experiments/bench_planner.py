@@ -40,7 +40,7 @@ from rgm_jax.distributed import split_cpu_into_devices  # noqa: E402
 
 split_cpu_into_devices()  # before jax loads: one XLA CPU device per core, problems sharded
 
-from planner_bench import peers, report, scaling  # noqa: E402
+from planner_bench import eval_config, peers, report, scaling  # noqa: E402
 from planner_bench.problems import MIN_START_GOAL_FRACTION, bench_problems  # noqa: E402
 from planner_bench.stats import checkpoints, cores_used, maxrss_mb  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -50,6 +50,7 @@ from rgm_jax.io_utils import to_json  # noqa: E402
 from rgm_jax.planner import PlannerConfig  # noqa: E402
 
 MAP_SIZE = 64
+DATA = Path(__file__).resolve().parents[1] / "data" / "small_v2_corridor"  # the evaluation's
 COST_TOLERANCE = 0.01  # "equal cost": median jnp / OMPL final cost within 1 %
 
 GPU_NOTE = (
@@ -116,7 +117,23 @@ def _goal_check(speedup: dict, cost_vs_ompl: dict, row_201: dict | None = None,
     return out
 
 
-def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
+def eval_config_parts(data_dir, *, quick: bool, bar=None) -> dict:
+    """The evaluation-configuration row and the buffer-size row (``planner_bench.eval_config``);
+    without the dataset, a note instead of the first."""
+    div, _ = cores_used()
+    out = dict(buffer_sizes=eval_config.buffer_row(quick=quick, bar=bar, cores=div))
+    if not (Path(data_dir) / "manifest.json").exists():
+        out["eval_config_note"] = (f"Not measured: no dataset at {data_dir} (build it with "
+                                   "`rgm-jax data build --preset small --ground-truth corridor "
+                                   f"--out {data_dir}`).")
+    else:
+        out["eval_config"] = eval_config.eval_config_row(str(data_dir), quick=quick, bar=bar,
+                                                         cores=div)
+    return out
+
+
+def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0,
+                      data_dir=DATA) -> dict:
     """Run the benchmark; write ``out_dir/bench.json`` and ``out_dir/bench.md``; return the dict.
 
     ``quick``: small budgets and few problems (a smoke test of every part). The full run takes
@@ -135,7 +152,8 @@ def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
     m201, curve = st["map_201"], st["tree_sizes"]
     n_steps = (1 + (n_ompl + 1) + n_numpy + 3 * len(st["batch_sizes"]) + 4
                + 1 + min(m201["n_ompl"], m201["problems"]) + 1 + 3 + 4 * len(curve["sizes"]))
-    bar = tqdm(total=n_steps, file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=n_steps + 27, file=sys.stderr, dynamic_ncols=True)
+    headline = eval_config_parts(data_dir, quick=quick, bar=bar)
 
     bar.set_description("problems and exact optima")
     t = time.perf_counter()
@@ -180,6 +198,7 @@ def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0) -> dict:
             min_start_goal_dist=MIN_START_GOAL_FRACTION * MAP_SIZE,
         ),
         planner_config={k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
+        **headline,
         speedup_divisor=div,
         speedup_divisor_note=div_note,
         speedup_vs_ompl=speedup,
@@ -218,8 +237,15 @@ def main(argv=None) -> dict:
     )
     ap.add_argument("--quick", action="store_true", help="small smoke-test run")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", type=Path, default=DATA,
+                    help="the small dataset, for the evaluation-configuration row")
+    ap.add_argument("--only-eval-config", action="store_true",
+                    help="measure only the evaluation-configuration and buffer-size rows and "
+                    "put them into the bench.json already in --out (the other rows kept)")
     a = ap.parse_args(argv)
-    d = run_planner_bench(a.out, quick=a.quick, seed=a.seed)
+    if a.only_eval_config:
+        return only_eval_config(a.out, a.data, a.quick)
+    d = run_planner_bench(a.out, quick=a.quick, seed=a.seed, data_dir=a.data)
     sp = ", ".join(f"B={b}: {v:.3f}x" for b, v in d["speedup_vs_ompl"].items())
     ompl = d["ompl"].get("it_s")
     s201 = d["map_201"]["speedup_vs_ompl"]
@@ -232,6 +258,29 @@ def main(argv=None) -> dict:
         + (f", 201 x 201: {s201:.3f}x" if s201 is not None else "")
         + f"; wrote {a.out}/bench.json, bench.md in {d['total_wall_s']:.0f} s"
     )
+    return d
+
+
+def only_eval_config(out_dir: Path, data_dir: Path, quick: bool) -> dict:
+    path = Path(out_dir) / "bench.json"
+    if not path.exists():
+        raise SystemExit(f"--only-eval-config updates {path}, which does not exist: run the "
+                         "whole benchmark first")
+    d = json.loads(path.read_text())
+    bar = tqdm(total=27, file=sys.stderr, dynamic_ncols=True)
+    parts = to_json(dict(eval_config_parts(data_dir, quick=quick, bar=bar),
+                         eval_config_machine=machine.describe()))
+    bar.close()
+    d.pop("eval_config_note", None)
+    d |= parts
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(d, indent=1) + "\n")
+    tmp.replace(path)
+    (Path(out_dir) / "bench.md").write_text(report.render_markdown(d))
+    e = d.get("eval_config")
+    if e:
+        print("RRT* per core / OMPL:", e["rrt_star_per_core_vs_ompl"])
+    print("6001 / 2048 slots:", f"{d['buffer_sizes']['ratio_6001_vs_2048']:.2f}x")
     return d
 
 

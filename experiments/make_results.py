@@ -219,7 +219,16 @@ SECTIONS = [
      "python experiments/f32_equivalence.py", "f32_equivalence.md", [],
      "The 4-device and the 1-device train step, each in float32 and float64, against the "
      "float64 1-device step; docs/model.md explains the columns."),
-    ("Planner speed", "python experiments/bench_planner.py", "bench.md", [], ""),
+    ("The evaluation's planner time, before and after runs stop at their target",
+     "python experiments/eval_planner_time.py --data data/small_v2_corridor --old 31de06e",
+     "eval_planner_time.md", [],
+     "The planning runs of `rgm-jax eval` on the validation split, with the code before "
+     "issue 34 (runs to the whole budget, odd buffers worked on whole) and with this "
+     "checkout's defaults (a run stops within 5 % of its optimum and its slot takes the "
+     "next run; any buffer worked on by its used prefix), the same inputs and keys."),
+    ("Planner speed", "python experiments/bench_planner.py", "bench.md", [],
+     "The headline is the evaluation's own configuration (its first table); the fixed-map "
+     "rows below it are the earlier benchmark, kept for its history."),
     ("The planner's programs under XLA:CPU's defaults and with its fusion emitters off",
      "python experiments/planner_codegen.py --rounds 5", "planner_codegen.md", [],
      "Faster compiles, slower calls, other results bit for bit: the planner keeps "

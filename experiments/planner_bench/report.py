@@ -327,6 +327,53 @@ def _checks(d: dict) -> list[str]:
     return L
 
 
+def _eval_config(e: dict, m: dict) -> list[str]:
+    """The headline: the evaluation's own configuration (planner_bench/eval_config.py), measured
+    on machine ``m``."""
+    L = ["## At the evaluation's configuration (the headline)", "",
+         f"Measured {m['date_utc']} on {m['cpu_model']}, {m['cpu_affinity']} cores "
+         f"(`{m['backend']}` x {m['device_count']}), load average at the end "
+         f"{', '.join(f'{x:.2f}' for x in m['load_avg_1_5_15'])}. "
+         f"What `rgm-jax eval` runs: {e['problems']} test problems of {e['data']} (round robin "
+         f"over {', '.join(e['families'])}) x {e['seeds']} seeds in one call a method, "
+         f"{e['iterations']} iterations, {e['max_nodes']} slots, heuristic_prob "
+         f"{e['heuristic_prob']}; the model's heuristics from the shipped checkpoint, the "
+         "oracle the dataset's ground truth. Rates in problem-iterations made (a run that "
+         "stops at 5 % makes fewer; its slot takes the next run), compilation left out; "
+         f"per core = over {e['cores']:g} cores. Fallback scans and truncated near sets per "
+         "iteration (`PlanResult.n_scans`, `n_truncated`).", "",
+         "| runs stop | method | iterations a run made | it/s per core | us per "
+         "problem-iteration | scans nearest / near / goal per it | truncated per it | "
+         "within 5 % |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for mode, by in e["jnp"].items():
+        for name, r in by.items():
+            sc = r["fallback_scans_per_it"]
+            L.append(f"| {mode} | {name} | {r['iterations_made_per_run']:.0f} | "
+                     f"{r['it_per_s_per_core']:.0f} | {r['us_per_it']:.1f} | "
+                     f"{sc['nearest']:.3f} / {sc['near_set']:.4f} / {sc['goal']:.4f} | "
+                     f"{r['truncated_per_it']:.4f} | {r['within_5pct']:.2f} |")
+    o = e["ompl"]
+    L += ["", f"OMPL RRTstar, the evaluation's RRT* settings, one run on each of the first "
+          f"{o['python_checker']['problems']} problems: {o['python_checker']['it_per_s']:.0f} "
+          f"it/s with the project's Python validity checker, {o['cpp_all_valid']['it_per_s']:.0f}"
+          " it/s with OMPL's C++ AllValid checker (checks nothing: an upper bound on a C++ grid "
+          "checker, which OMPL's Python bindings do not have; its trees are open-map trees).",
+          "", "| runs stop | RRT* per core / OMPL (Python checker) | / OMPL (C++ AllValid) |",
+          "| --- | --- | --- |"]
+    for mode, v in e["rrt_star_per_core_vs_ompl"].items():
+        L.append(f"| {mode} | {v['python_checker']:.2f}x | {v['cpp_all_valid']:.2f}x |")
+    return L
+
+
+def _buffers(b: dict) -> list[str]:
+    med = b["median_s"]
+    return [f"The same {b['iterations']} RRT* iterations on {b['problems']} problems of the "
+            f"`{b['map']}` map with " + ", ".join(f"{n} slots {med[n]:.2f} s" for n in med)
+            + f" (medians of alternating rounds): 6001 slots cost {b['ratio_6001_vs_2048']:.2f}x "
+            f"2048 (goal at most {b['target_ratio']}x: {'met' if b['met'] else 'not met'}); "
+            f"first-path iterations the same in all: {b['same_first_iter']}."]
+
+
 def render_markdown(d: dict) -> str:
     m, st, cfg = d["machine"], d["settings"], d["planner_config"]
     L = [
@@ -340,6 +387,16 @@ def render_markdown(d: dict) -> str:
         f"{', '.join(f'{x:.2f}' for x in m['load_avg_1_5_15'])} (other processes share the "
         "cores when these exceed the benchmark's own ~1)."
         + (" **Quick run** (a smoke test: small budgets, few problems)." if d["quick"] else ""),
+        "",
+    ]
+    if d.get("eval_config"):
+        L += [*_eval_config(d["eval_config"], d.get("eval_config_machine", m)), ""]
+    elif d.get("eval_config_note"):
+        L += ["## At the evaluation's configuration", "", d["eval_config_note"], ""]
+    if d.get("buffer_sizes"):
+        L += [*_buffers(d["buffer_sizes"]), ""]
+    L += [
+        "## The fixed maps (the earlier headline)",
         "",
         f"Problems: {len(d['problems'])} on {st['map_size']} x {st['map_size']} maps of the "
         f"fixed family (`rgm_jax.maps.fixed_maps`, round-robin over "
