@@ -2,7 +2,8 @@
 
 One test problem from each of four families (two seen in training, two not): the first whose
 exact optimal path is at least half the map's side (a problem where the heuristic has work to
-do). On each, ``--runs`` seeded runs of RRT*, of HRRT* (heuristic_prob 0.6) with the model's
+do). On each, ``--runs`` seeded runs of RRT*, of HRRT* (the evaluation's heuristic_prob,
+``EvalConfig``) with the model's
 heuristic and of HRRT* with the ground truth (the oracle), the same seeds for all three.
 Per run: first-solution iteration and cost, the first iteration within 1, 5 and 10 % of the
 exact optimum; a run stops within 1 % (the tightest of them), so the final cost is known only
@@ -115,7 +116,11 @@ def markdown(summ: dict) -> str:
 
     lines = [f"{summ['runs']} runs per method and map, {summ['iterations']} iterations, "
              f"heuristic_prob {summ['heuristic_prob']}; median (interquartile range) of "
-             "iterations; `never`: not within the budget.", "",
+             "iterations; `never`: not within the budget."
+             + (f" Runs stop within {(summ['stop_at_target'] - 1) * 100:.0f} % of the optimum "
+                "(the tightest target here), so the final cost is not known (`--full-runs` "
+                "makes it)."
+                if summ.get("stop_at_target") else ""), "",
              "| map | seen | optimum | method | first solution | within 10 % | within 5 % | "
              "within 1 % |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for fam, r in summ["problems"].items():

@@ -154,13 +154,13 @@ SECTIONS = [
      "HRRT* with pilot A's heuristic at several heuristic_prob (1 - the paper's P_h) and three "
      "sampling distributions (`PlannerConfig.heuristic_mode`): the evaluation's are chosen "
      "here."),
-    ("The paper's four-map experiment (the previous model)",
-     "python experiments/four_maps.py --checkpoint checkpoints/small_v1 --data "
+    ("The paper's four-map experiment",
+     "python experiments/four_maps.py --checkpoint checkpoints/small --data "
      "data/small_v2_corridor --iterations 6000",
      "four_maps.md", ["four_maps.png", "four_maps_box.png"],
      "120 runs per method on one problem from each of four families, from the test split of "
-     "the `small` dataset (corridor build; the oracle is the corridor). Made with the "
-     "previous model, `small_v1`; not yet rerun for the new one."),
+     "the `small` dataset (corridor build; the oracle is the corridor), with the shipped "
+     "model (`checkpoints/small`; until 2026-12-21 this section held `small_v1`'s run)."),
     ("Ablations at a short budget (the previous data)",
      "python experiments/ablations.py --data data/small_v1 --split test --iterations 4000 "
      "--steps 400 --per-family 8",
