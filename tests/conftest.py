@@ -281,8 +281,44 @@ def _release_programs_near_the_map_limit():
 
 MAPS = {"most": 0, "releases": 0}
 
+# Per test file: tests, wall seconds, JAX compile seconds (trace, lowering and XLA compile, as
+# JAX reports them, rgm_jax.timing) and XLA programs compiled, for the session's summary: what
+# the suite's time goes to, chosen from measurements (pytest's --durations gives the tests).
+FILES: dict[str, list[float]] = {}
+_PROGRAMS = [0]
+
+
+def _count_program(event: str, seconds: float, **_) -> None:
+    if event == "/jax/core/compile/backend_compile_duration":
+        _PROGRAMS[0] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_program)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    from rgm_jax import timing
+
+    t, c, n = time.monotonic(), timing.compile_seconds(), _PROGRAMS[0]
+    yield
+    row = FILES.setdefault(item.path.name, [0, 0.0, 0.0, 0])
+    row[0] += 1
+    row[1] += time.monotonic() - t
+    row[2] += timing.compile_seconds() - c
+    row[3] += _PROGRAMS[0] - n
+
 
 def pytest_terminal_summary(terminalreporter):
+    if FILES:
+        rows = sorted(FILES.items(), key=lambda kv: -kv[1][1])
+        terminalreporter.write_sep("-", "time by test file (this process; background jobs "
+                                   "below): tests, wall s, JAX compile s, programs compiled")
+        for name, (n, wall, comp, progs) in rows:
+            terminalreporter.write_line(f"{name:32s} {n:4d} {wall:8.1f} {comp:8.1f} {progs:6d}")
+        tot = [sum(r[k] for _, r in rows) for k in range(4)]
+        terminalreporter.write_line(f"{'all':32s} {tot[0]:4d} {tot[1]:8.1f} {tot[2]:8.1f} "
+                                    f"{tot[3]:6d}")
     if BACKGROUND.seconds:  # what the second core spent, beside the in-process tests
         jobs = sorted(BACKGROUND.seconds.items(), key=lambda kv: -kv[1])
         terminalreporter.write_line(

@@ -243,9 +243,17 @@ def test_timing_adds_up_and_summaries_are_json():
 
 
 def test_timed_leaves_compilation_out():
+    """A first call's compile, which dwarfs its run, is what ``timed`` leaves out: its run
+    time plus the compile it reports is the call's wall time, and the run is a small part."""
+    import time
+
     f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) @ x.T, axis=0))
     x = jnp.ones((96, 96))
+    t0 = time.perf_counter()
     _, run1, comp1 = timing.timed(f, x)
+    wall1 = time.perf_counter() - t0
     _, run2, comp2 = timing.timed(f, x)
     assert comp1 > 0 and comp2 == 0  # the second call compiles nothing
-    assert run1 >= 0 and run2 >= 0
+    assert run1 + comp1 == pytest.approx(wall1, rel=0.05, abs=2e-3)
+    assert run1 < comp1 / 2, (run1, comp1)  # a 96 x 96 matmul runs in far less than it compiles
+    assert 0 <= run2 < comp1 / 2

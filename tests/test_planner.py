@@ -190,21 +190,21 @@ def test_relaxation_and_doubling_agree():
 
 
 def test_compiles_once_for_new_problems():
-    """New problems of the same shapes reuse the compiled planner: its body traces once
-    (``chex.assert_max_traces`` raises on a second trace)."""
-    import chex
+    """New problems of the same shapes reuse the compiled planner: ``plan_batch`` itself (its
+    host checks, keys and the sharded or single-device program) compiles nothing the second
+    time, by JAX's own count of backend compiles."""
+    from rgm_jax import timing
 
-    from rgm_jax.planner import batch
-
-    core = jax.jit(chex.assert_max_traces(batch._core, n=1), static_argnames=("cfg",))
     cfg = CFG.replace(iterations=100, max_nodes=128)
+    compiled = []
     for shift in (0, 3):
-        occ = jnp.asarray(np.roll(OCC, shift, axis=2))
+        occ = np.roll(OCC, shift, axis=2)
         start, goal = (START + shift) % W, (GOAL + shift) % W
         keys = jax.random.split(jax.random.key(shift), (2, len(OCC)))
-        jax.block_until_ready(core(occ, jnp.asarray(start, jnp.float32),
-                                   jnp.asarray(goal, jnp.float32), None, keys,
-                                   jnp.full(len(OCC), jnp.inf), cfg=cfg))
+        _, _, comp = timing.timed(plan_batch, occ, start, goal, None, keys, cfg,
+                                  opt_cost_B=OPT * (1 + shift))
+        compiled.append(comp)
+    assert compiled[0] > 0 and compiled[1] == 0, compiled
 
 
 def test_every_iteration_keeps_the_tree_exact():
@@ -521,3 +521,18 @@ def test_stop_at_target_keeps_the_full_runs_hits(alg, ratio):
     np.testing.assert_array_equal(stop.cost[~early], full.cost[~early])
     bound = np.float32(ratio) * np.broadcast_to(OPT.astype(np.float32), early.shape)
     assert (stop.cost[early] <= bound[early]).all()
+
+
+def test_a_start_that_reaches_the_goal_is_a_path_at_iteration_zero():
+    """Start within goal_radius of the goal, the segment free (start == goal too): solved
+    before the first iteration, by the root itself (the program test_chunking compiles)."""
+    keys = jax.random.split(jax.random.key(9), len(OCC))
+    d = np.array([0.0, 0.5, 1.2, 1.0])[:, None] * np.array([[0.6, 0.8]])
+    goal = START + d
+    r = jax.device_get(plan_batch(OCC, START, goal, None, keys, CFG.replace(iterations=300)))
+    assert r.success.all() and (r.first_iter == 0).all()
+    np.testing.assert_allclose(r.cost, np.linalg.norm(d, axis=1), atol=1e-6)
+    np.testing.assert_allclose(r.first_cost, r.cost, rtol=1e-6)  # later nodes: rounding only
+    assert (r.path_len[:3] == 2).all()  # the last one's tree found an equal path by rounding
+    np.testing.assert_allclose(r.path[:, 0], START, atol=1e-6)
+    np.testing.assert_allclose(r.path[np.arange(4), r.path_len - 1], goal, atol=1e-6)

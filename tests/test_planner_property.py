@@ -1,7 +1,11 @@
-"""Property: whatever maps, starts and goals come in, plan_batch either refuses them with a
-ValueError that names the input, or returns, for every problem, a collision-free path from
-the start to the goal whose length is its cost (never below the exact optimum), or
-``success = False`` with no path and an infinite cost."""
+"""Property: whatever maps, starts and goals come in, plan_batch refuses exactly the invalid
+ones (a start or goal off the map or in an obstacle, as checked here on the host) with a
+ValueError that names the input, and for valid ones returns, for every problem, a
+collision-free path from the start to the goal whose length is its cost (never below the
+exact optimum), or ``success = False`` with no path and an infinite cost; a problem whose
+straight segment start -> goal is free is solved, where start and goal keep a little clearance
+(the planner's collision check keeps 1e-5 cell from obstacles and the map's edge, so a goal on
+an edge is a clean failure: docs/planner.md, "Collisions")."""
 
 import jax
 import numpy as np
@@ -18,6 +22,29 @@ CFGS = {a: PlannerConfig(algorithm=a, iterations=300, max_nodes=301, step=3.0)
         for a in ("rrt_star", "hrrt_star")}
 coord = st.floats(-1.0, N + 1.0, allow_nan=False, width=32)
 point = st.tuples(coord, coord)
+
+
+def _placeable(occ_BxNxN, p_Bx2) -> bool:
+    """Every point on the map and in a free cell (cell = floor of x, y)."""
+    x, y = p_Bx2[:, 0], p_Bx2[:, 1]
+    if not np.all((x >= 0) & (x < N) & (y >= 0) & (y < N)):
+        return False
+    return not occ_BxNxN[np.arange(len(p_Bx2)), y.astype(int), x.astype(int)].any()
+
+
+def _clear(occ_NxN, p_2, margin=1e-3) -> bool:
+    """Whether ``p_2`` lies at least ``margin`` from the map's edge and every obstacle cell."""
+    x, y = p_2
+    if min(x, y, N - x, N - y) < margin:
+        return False
+    c, r = int(x), int(y)
+    for i in range(max(r - 1, 0), min(r + 2, N)):
+        for j in range(max(c - 1, 0), min(c + 2, N)):
+            dx = max(j - x, 0.0, x - (j + 1))
+            dy = max(i - y, 0.0, y - (i + 1))
+            if occ_NxN[i, j] and np.hypot(dx, dy) < margin:
+                return False
+    return True
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -37,18 +64,24 @@ def test_every_result_is_a_valid_path_or_a_clean_failure(density, seed, starts, 
             if len(free) >= 2:
                 (r0, c0), (r1, c1) = free[rng.choice(len(free), 2, replace=False)]
                 start[b], goal[b] = (c0 + 0.5, r0 + 0.5), (c1 + 0.5, r1 + 0.5)
+    valid = _placeable(occ, start) and _placeable(occ, goal)
     try:
         res = jax.device_get(plan_batch(occ, start, goal, heur if alg != "rrt_star" else None,
                                         jax.random.split(jax.random.key(seed % 1000), B),
                                         CFGS[alg]))
-    except ValueError as e:  # refused: it must say which input and why
-        assert any(w in str(e) for w in ("start", "goal", "heuristic", "occ")), str(e)
+    except ValueError as e:  # refused: only invalid input, and it must say which and why
+        assert not valid, f"valid input refused: {e}"
+        assert any(w in str(e) for w in ("start", "goal")), str(e)
         event("refused")
         return
+    assert valid, "a start or goal off the map or in an obstacle was accepted"
     event(f"planned, {int(res.success.sum())} of {B} solved")
     for b in range(B):
         if not res.success[b]:
             assert res.path_len[b] == 0 and np.isinf(res.cost[b])
+            straight = geometry.segments_free_np(occ[b], start[b][None], goal[b][None])[0]
+            clear = _clear(occ[b], start[b]) and _clear(occ[b], goal[b])
+            assert not (straight and clear), "not solved, though start -> goal is free"
             continue
         L = int(res.path_len[b])
         p = res.path[b, :L].astype(np.float64)

@@ -43,7 +43,9 @@ def test_train_step_runs_without_retracing(batch):
 
     st, m1 = train.guarded_step_jit(train.init_state(jax.random.key(0), CFG), batch)
     before = sig(st)
+    compiled = train.guarded_step_jit._cache_size()  # programs jit holds for the step
     st, m2 = train.guarded_step_jit(st, batch)
+    assert train.guarded_step_jit._cache_size() == compiled, "the second step compiled anew"
     assert sig(st) == before and st.config is CFG
     assert int(st.step) == 2
     assert m2["h_mean"].shape == m2["d1_fake_t"].shape == (CFG.T,)

@@ -491,9 +491,30 @@ def problem(occ_HxW, start_2, goal_2, heuristic_HxW, opt_cost, cfg: PlannerConfi
                    opt_cost=jnp.asarray(opt_cost, jnp.float32))
 
 
+def _root_at_goal(state: _State, p: Problem, cfg: PlannerConfig) -> _State:
+    """A start that already connects to the goal (within ``goal_radius``, free segment) is a
+    path before the first iteration: the root is a goal node, found at iteration 0."""
+    N = cfg.max_nodes
+    g = jnp.linalg.norm(p.goal - p.start)
+    ok = (g <= cfg.goal_radius) & segment_free(p.occ, p.start, p.goal, cfg.max_segment)
+    c = jnp.where(ok, g, INF)
+    ratios = jnp.asarray(cfg.target_ratios, jnp.float32)
+    stop = ok & cfg.stop_at_first
+    if cfg.stop_at_target is not None:
+        stop |= ok & jnp.isfinite(p.opt_cost) & (c <= jnp.float32(cfg.stop_at_target)
+                                                  * p.opt_cost)
+    return state.replace(
+        tree=state.tree.replace(goal_dist=state.tree.goal_dist.at[0].set(c)),
+        goal_ids=state.goal_ids.at[0].set(jnp.where(ok, 0, N)),
+        n_goal=ok.astype(jnp.int32), best_cost=c,
+        first_iter=jnp.where(ok, 0, -1).astype(jnp.int32), first_cost=c,
+        hit_iter=jnp.where(ok & (c <= ratios * p.opt_cost), 0, -1).astype(jnp.int32),
+        done_iter=jnp.where(stop, 0, -1).astype(jnp.int32))
+
+
 def start_run(p: Problem, cfg: PlannerConfig) -> Run:
     H, W = p.occ.shape
-    return Run(state=init_state(p.start, H, W, cfg),
+    return Run(state=_root_at_goal(init_state(p.start, H, W, cfg), p, cfg),
                curve=jnp.full((cfg.iterations // cfg.record_every,), INF), r=jnp.array(0))
 
 
