@@ -490,37 +490,47 @@ def test_results_do_not_depend_on_the_buffer_while_the_tree_fits():
 def test_stop_at_target_keeps_the_full_runs_hits(alg, ratio):
     """A run stopped within ``ratio`` of its optimum (its slot refilled) reports the full
     run's first-path and target iterations bit for bit, and marks what it did not run to see.
-    (RRT never rewires, so within 5 % is rare for it: it stops at a looser target.)"""
+    The full run is the same program given no optimum (so it never stops), its best cost
+    recorded every iteration: its hits, read off that curve with the planner's float32
+    product, are exact. (RRT never rewires, so within 5 % is rare for it: a looser target.)"""
     T = 1500 if alg == "rrt" else 800  # budgets within which some runs stop and some don't
     cfg = PlannerConfig(algorithm=alg, iterations=T, max_nodes=T + 1, step=3.0, chunk=4,
-                        keep_tree=False, max_path=2, target_ratios=(1.01, ratio, 2.0))
+                        keep_tree=False, max_path=2, target_ratios=(1.01, ratio, 2.0),
+                        record_every=1, stop_at_target=ratio)
     heur = np.stack([geometry.corridor(o, s, g, 0.2) for o, s, g in zip(OCC, START, GOAL,
                                                                          strict=True)])
     h = heur.astype(np.float32) if cfg.uses_heuristic else None
     keys = jax.random.split(jax.random.key(8), (4, len(OCC)))
-    full = jax.device_get(plan_batch(OCC, START, GOAL, h, keys, cfg, opt_cost_B=OPT))
-    stop = jax.device_get(plan_batch(OCC, START, GOAL, h, keys,
-                                     cfg.replace(stop_at_target=ratio), opt_cost_B=OPT))
-    for f in ("success", "first_iter", "first_cost"):
-        np.testing.assert_array_equal(getattr(stop, f), getattr(full, f), err_msg=f)
-    hit = full.hit_iter[..., 1]
-    np.testing.assert_array_equal(stop.hit_iter[..., 1:], full.hit_iter[..., 1:])
+    full = jax.device_get(plan_batch(OCC, START, GOAL, h, keys, cfg))  # no optimum: no stop
+    stop = jax.device_get(plan_batch(OCC, START, GOAL, h, keys, cfg, opt_cost_B=OPT))
+    assert (full.done_iter == T).all() and (full.hit_iter == -1).all()
+    curve = full.cost_curve  # [S, B, T]: best cost after iterations 1..T
+
+    def first(ok):  # first iteration (1-based) where ok, -1 if never
+        return np.where(ok.any(-1), ok.argmax(-1) + 1, -1)
+
+    opt32 = np.broadcast_to(OPT.astype(np.float32), curve.shape[:2])[..., None]
+    want = np.stack([first(curve <= np.float32(r) * opt32) for r in cfg.target_ratios], -1)
+    np.testing.assert_array_equal(stop.first_iter, first(np.isfinite(curve)))
+    np.testing.assert_array_equal(stop.success, np.isfinite(curve[..., -1]))
+    np.testing.assert_array_equal(stop.first_cost, np.take_along_axis(
+        curve, np.maximum(stop.first_iter - 1, 0)[..., None], -1)[..., 0])
+    hit = want[..., 1]
+    np.testing.assert_array_equal(stop.hit_iter[..., 1:], want[..., 1:])
     early = hit > 0
     assert 4 <= early.sum() < early.size - 1, "the test needs runs that stop and runs that don't"
-    np.testing.assert_array_equal(stop.done_iter, np.where(early, hit, cfg.iterations))
+    np.testing.assert_array_equal(stop.done_iter, np.where(early, hit, T))
     # within 1 %: known where reached by the stop, else UNKNOWN (never a silent -1)
-    tight = full.hit_iter[..., 0]
+    tight = want[..., 0]
     same = ~early | (tight == hit)
     np.testing.assert_array_equal(stop.hit_iter[..., 0][same], tight[same])
     assert (stop.hit_iter[..., 0][~same] == rrt.UNKNOWN).all() and (~same).any()
-    # the records up to the stop are the full runs'; the later ones (and the one of the
-    # chunk it stopped in) are nan
-    made = (np.arange(full.cost_curve.shape[-1]) + 1) * 100 <= stop.done_iter[..., None]
-    np.testing.assert_array_equal(stop.cost_curve[made], full.cost_curve[made])
+    # the records up to the stop are the full runs'; the later ones are nan
+    made = np.arange(1, T + 1) <= stop.done_iter[..., None]
+    np.testing.assert_array_equal(stop.cost_curve[made], curve[made])
     assert np.isnan(stop.cost_curve[~made]).all() and (~made).any()
     np.testing.assert_array_equal(stop.cost[~early], full.cost[~early])
-    bound = np.float32(ratio) * np.broadcast_to(OPT.astype(np.float32), early.shape)
-    assert (stop.cost[early] <= bound[early]).all()
+    assert (stop.cost[early] <= (np.float32(ratio) * opt32[..., 0])[early]).all()
 
 
 def test_a_start_that_reaches_the_goal_is_a_path_at_iteration_zero():

@@ -398,7 +398,8 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     first_iter = jnp.where(first_now, it, state.first_iter)
     first_cost = jnp.where(first_now, best_cost, state.first_cost)
     ratios = jnp.asarray(cfg.target_ratios, jnp.float32)
-    hit_now = (best_cost <= ratios * opt_cost) & (state.hit_iter < 0)
+    # an unknown optimum (inf) has no targets: inf <= r * inf would count as a hit
+    hit_now = jnp.isfinite(opt_cost) & (best_cost <= ratios * opt_cost) & (state.hit_iter < 0)
     hit_iter = jnp.where(hit_now, it, state.hit_iter)
     stop_now = found & cfg.stop_at_first
     if cfg.stop_at_target is not None:
@@ -508,7 +509,8 @@ def _root_at_goal(state: _State, p: Problem, cfg: PlannerConfig) -> _State:
         goal_ids=state.goal_ids.at[0].set(jnp.where(ok, 0, N)),
         n_goal=ok.astype(jnp.int32), best_cost=c,
         first_iter=jnp.where(ok, 0, -1).astype(jnp.int32), first_cost=c,
-        hit_iter=jnp.where(ok & (c <= ratios * p.opt_cost), 0, -1).astype(jnp.int32),
+        hit_iter=jnp.where(ok & jnp.isfinite(p.opt_cost) & (c <= ratios * p.opt_cost), 0,
+                           -1).astype(jnp.int32),
         done_iter=jnp.where(stop, 0, -1).astype(jnp.int32))
 
 
