@@ -2,10 +2,11 @@
 ones (a start or goal off the map or in an obstacle, as checked here on the host) with a
 ValueError that names the input, and for valid ones returns, for every problem, a
 collision-free path from the start to the goal whose length is its cost (never below the
-exact optimum), or ``success = False`` with no path and an infinite cost; a problem whose
-straight segment start -> goal is free is solved, where start and goal keep a little clearance
-(the planner's collision check keeps 1e-5 cell from obstacles and the map's edge, so a goal on
-an edge is a clean failure: docs/planner.md, "Collisions")."""
+exact optimum), or ``success = False`` with no path and an infinite cost; a start that reaches
+the goal itself (within ``goal_radius``, the segment free with a little clearance: the
+planner's collision check keeps 1e-5 cell from obstacles and the map's edge, docs/planner.md,
+"Collisions") is solved, at iteration 0. (Whether a longer free problem is solved within the
+budget is a matter of chance, so it is not asserted here.)"""
 
 import jax
 import numpy as np
@@ -32,19 +33,23 @@ def _placeable(occ_BxNxN, p_Bx2) -> bool:
     return not occ_BxNxN[np.arange(len(p_Bx2)), y.astype(int), x.astype(int)].any()
 
 
-def _clear(occ_NxN, p_2, margin=1e-3) -> bool:
-    """Whether ``p_2`` lies at least ``margin`` from the map's edge and every obstacle cell."""
-    x, y = p_2
-    if min(x, y, N - x, N - y) < margin:
+def _clear_segment(occ_NxN, a_2, b_2, margin=1e-3) -> bool:
+    """The segment a -> b free with ``margin`` to spare: both ends ``margin`` inside the map and
+    from every obstacle cell, and the segment and its two copies shifted by ``margin`` either
+    side free (the exact check)."""
+    a, b = np.asarray(a_2, np.float64), np.asarray(b_2, np.float64)
+    if min(*a, *b, *(N - a), *(N - b)) < margin:
         return False
-    c, r = int(x), int(y)
-    for i in range(max(r - 1, 0), min(r + 2, N)):
-        for j in range(max(c - 1, 0), min(c + 2, N)):
-            dx = max(j - x, 0.0, x - (j + 1))
-            dy = max(i - y, 0.0, y - (i + 1))
-            if occ_NxN[i, j] and np.hypot(dx, dy) < margin:
-                return False
-    return True
+    for x, y in (a, b):  # both ends at least margin from every blocked cell
+        for i in range(max(int(y) - 1, 0), min(int(y) + 2, N)):
+            for j in range(max(int(x) - 1, 0), min(int(x) + 2, N)):
+                gap = np.hypot(max(j - x, 0.0, x - j - 1), max(i - y, 0.0, y - i - 1))
+                if occ_NxN[i, j] and gap < margin:
+                    return False
+    d = b - a
+    n = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-12) * margin
+    ends = [(a + o, b + o) for o in (0 * n, n, -n)]
+    return all(geometry.segments_free_np(occ_NxN, p[None], q[None])[0] for p, q in ends)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -77,12 +82,13 @@ def test_every_result_is_a_valid_path_or_a_clean_failure(density, seed, starts, 
     assert valid, "a start or goal off the map or in an obstacle was accepted"
     event(f"planned, {int(res.success.sum())} of {B} solved")
     for b in range(B):
+        reach = (np.hypot(*(goal[b] - start[b])) <= CFGS[alg].goal_radius - 1e-3
+                 and _clear_segment(occ[b], start[b], goal[b]))
         if not res.success[b]:
             assert res.path_len[b] == 0 and np.isinf(res.cost[b])
-            straight = geometry.segments_free_np(occ[b], start[b][None], goal[b][None])[0]
-            clear = _clear(occ[b], start[b]) and _clear(occ[b], goal[b])
-            assert not (straight and clear), "not solved, though start -> goal is free"
+            assert not reach, "not solved, though the start reaches the goal itself"
             continue
+        assert res.first_iter[b] == 0 or not reach, "the start reaches the goal: iteration 0"
         L = int(res.path_len[b])
         p = res.path[b, :L].astype(np.float64)
         np.testing.assert_allclose(p[0], start[b], atol=1e-4)
