@@ -73,6 +73,21 @@ class _State:
     n_child: jax.Array | None = None
 
 
+def _within(cost, opt_cost, ratios) -> jax.Array:
+    """Whether ``cost <= r * opt_cost`` for each ratio ``r``, in float32; an unknown optimum
+    (inf) has no targets (``inf <= r * inf`` would count as one)."""
+    return jnp.isfinite(opt_cost) & (cost <= jnp.asarray(ratios, jnp.float32) * opt_cost)
+
+
+def _stops(best_cost, opt_cost, cfg: PlannerConfig) -> jax.Array:
+    """Whether a run with this best cost is done: a path under ``stop_at_first``, the target
+    under ``stop_at_target`` (the product of ``hit_iter``'s, so the stop is that hit)."""
+    stop = jnp.isfinite(best_cost) & cfg.stop_at_first
+    if cfg.stop_at_target is not None:
+        stop |= _within(best_cost, opt_cost, (cfg.stop_at_target,))[0]
+    return stop
+
+
 def rewire_radius(n: jax.Array, H: int, W: int, cfg: PlannerConfig) -> jax.Array:
     """OMPL's RRT* radius ``min(range, r_rrt (log c / c)^(1/2))``, c = nodes + 1, in 2-D.
 
@@ -397,17 +412,10 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     first_now = found & (state.first_iter < 0)
     first_iter = jnp.where(first_now, it, state.first_iter)
     first_cost = jnp.where(first_now, best_cost, state.first_cost)
-    ratios = jnp.asarray(cfg.target_ratios, jnp.float32)
-    # an unknown optimum (inf) has no targets: inf <= r * inf would count as a hit
-    hit_now = jnp.isfinite(opt_cost) & (best_cost <= ratios * opt_cost) & (state.hit_iter < 0)
-    hit_iter = jnp.where(hit_now, it, state.hit_iter)
-    stop_now = found & cfg.stop_at_first
-    if cfg.stop_at_target is not None:
-        # the same float32 product as hit_iter's, so a stop at a target is that target's hit
-        stop_now |= jnp.isfinite(opt_cost) & (
-            best_cost <= jnp.float32(cfg.stop_at_target) * opt_cost)
-    stop = (state.done_iter < 0) & stop_now
-    done_iter = jnp.where(stop, it, state.done_iter)
+    hit_iter = jnp.where(_within(best_cost, opt_cost, cfg.target_ratios) & (state.hit_iter < 0),
+                         it, state.hit_iter)
+    done_iter = jnp.where((state.done_iter < 0) & _stops(best_cost, opt_cost, cfg), it,
+                          state.done_iter)
     return _State(
         tree=tree,
         grid=grid,
@@ -499,19 +507,13 @@ def _root_at_goal(state: _State, p: Problem, cfg: PlannerConfig) -> _State:
     g = jnp.linalg.norm(p.goal - p.start)
     ok = (g <= cfg.goal_radius) & segment_free(p.occ, p.start, p.goal, cfg.max_segment)
     c = jnp.where(ok, g, INF)
-    ratios = jnp.asarray(cfg.target_ratios, jnp.float32)
-    stop = ok & cfg.stop_at_first
-    if cfg.stop_at_target is not None:
-        stop |= ok & jnp.isfinite(p.opt_cost) & (c <= jnp.float32(cfg.stop_at_target)
-                                                  * p.opt_cost)
     return state.replace(
         tree=state.tree.replace(goal_dist=state.tree.goal_dist.at[0].set(c)),
         goal_ids=state.goal_ids.at[0].set(jnp.where(ok, 0, N)),
         n_goal=ok.astype(jnp.int32), best_cost=c,
         first_iter=jnp.where(ok, 0, -1).astype(jnp.int32), first_cost=c,
-        hit_iter=jnp.where(ok & jnp.isfinite(p.opt_cost) & (c <= ratios * p.opt_cost), 0,
-                           -1).astype(jnp.int32),
-        done_iter=jnp.where(stop, 0, -1).astype(jnp.int32))
+        hit_iter=jnp.where(_within(c, p.opt_cost, cfg.target_ratios), 0, -1).astype(jnp.int32),
+        done_iter=jnp.where(_stops(c, p.opt_cost, cfg), 0, -1).astype(jnp.int32))
 
 
 def start_run(p: Problem, cfg: PlannerConfig) -> Run:
