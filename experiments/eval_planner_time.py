@@ -70,7 +70,7 @@ def worker(inputs: str, out: str, full_runs: bool = False) -> None:
     from rgm_jax import evaluate
 
     fields = {f.name for f in dataclasses.fields(evaluate.EvalConfig)}
-    cfg = evaluate.EvalConfig(seeds=2, iterations=6000, heuristic_prob=0.45)
+    cfg = evaluate.EvalConfig(seeds=2, iterations=6000)  # the evaluation's own settings
     if full_runs:
         cfg = dataclasses.replace(cfg, stop_at_target=None)
     z = np.load(inputs)

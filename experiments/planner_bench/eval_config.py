@@ -50,8 +50,7 @@ def eval_config_row(data_dir: str, *, problems: int = 32, seeds: int = 2, n_ompl
 
     if quick:
         problems, seeds, n_ompl = 4, 2, 1
-    ecfg = evaluate.EvalConfig(seeds=seeds, iterations=600 if quick else 6000,
-                               heuristic_prob=0.45)
+    ecfg = evaluate.EvalConfig(seeds=seeds, iterations=600 if quick else 6000)
     occ, start, goal, oracle, fams = _problems(data_dir, problems)
     opt = evaluate.optimal_costs(occ, start, goal)
     state, meta = ckpt.load(checkpoint or ROOT / "checkpoints" / "small")
