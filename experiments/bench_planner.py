@@ -152,7 +152,7 @@ def run_planner_bench(out_dir, *, quick: bool = False, seed: int = 0,
     m201, curve = st["map_201"], st["tree_sizes"]
     n_steps = (1 + (n_ompl + 1) + n_numpy + 3 * len(st["batch_sizes"]) + 4
                + 1 + min(m201["n_ompl"], m201["problems"]) + 1 + 3 + 4 * len(curve["sizes"]))
-    bar = tqdm(total=n_steps + 27, file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=n_steps + eval_config.steps(quick), file=sys.stderr, dynamic_ncols=True)
     headline = eval_config_parts(data_dir, quick=quick, bar=bar)
 
     bar.set_description("problems and exact optima")
@@ -267,7 +267,7 @@ def only_eval_config(out_dir: Path, data_dir: Path, quick: bool) -> dict:
         raise SystemExit(f"--only-eval-config updates {path}, which does not exist: run the "
                          "whole benchmark first")
     d = json.loads(path.read_text())
-    bar = tqdm(total=27, file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=eval_config.steps(quick), file=sys.stderr, dynamic_ncols=True)
     parts = to_json(dict(eval_config_parts(data_dir, quick=quick, bar=bar),
                          eval_config_machine=machine.describe()))
     bar.close()

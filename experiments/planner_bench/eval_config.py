@@ -25,6 +25,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def steps(quick: bool) -> int:
+    """Progress-bar steps of both rows: 2 stop modes x 5 methods, 2 OMPL checkers, and the
+    buffer row's rounds x 3 sizes."""
+    return 12 + (1 if quick else 3) * 3
+
+
 def _problems(data_dir: str, n: int):
     from rgm_jax import eval_suite
 
