@@ -164,13 +164,6 @@ def save_demo_trees(path, occ_BxHxW, start_Bx2, goal_Bx2, h_BxSxS, results: dict
     plt.close(fig)
 
 
-def _held(r_NxR: np.ndarray) -> np.ndarray:
-    """Each row's records with its nan tail (records past a run's stop) filled by its last
-    record."""
-    idx = np.where(np.isnan(r_NxR), 0, np.arange(r_NxR.shape[1]))
-    return np.take_along_axis(r_NxR, np.maximum.accumulate(idx, axis=1), axis=1)
-
-
 def save_convergence(path, ratio: dict, iterations: int, stop_at: float | None = None) -> None:
     """Best cost / optimum against iterations: ``ratio[label] = [S, B, R]`` (inf: no path
     yet), the median over runs and problems with the interquartile band.
@@ -181,7 +174,8 @@ def save_convergence(path, ratio: dict, iterations: int, stop_at: float | None =
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, r in ratio.items():
         r = np.asarray(r, np.float64).reshape(-1, np.shape(r)[-1])
-        r = _held(r) if stop_at is None else np.where(np.isnan(r), stop_at, r)
+        if stop_at is not None:
+            r = np.where(np.isnan(r), stop_at, r)
         x = np.arange(1, r.shape[1] + 1) * iterations / r.shape[1]
         q1, med, q3 = np.percentile(r, [25, 50, 75], axis=0, method="nearest")  # inf-safe
         if stop_at is not None:
