@@ -110,24 +110,34 @@ sys.exit(0 if p.wait() == -signal.SIGKILL else "it ended before the kill")
 """
 
 
-# Runs code blocks in order in one namespace, in a directory, as a notebook or the README
-# would be run, with the suite's strictness (rank promotion raises, no display); exits with
-# the failing block's name and traceback. argv: a JSON file {"cwd": ..., "blocks": [[name,
-# source], ...]}.
+# Runs documents one after another in one interpreter, as a notebook or the README would be
+# run, with the suite's strictness (rank promotion raises, no display): each document's code
+# blocks in order, in a namespace of its own, in its own directory. One interpreter, so the
+# documents share what they compile (the tiny train step, the planner's programs) and pay
+# JAX's import once. A failing block ends its document, not the others. argv: a JSON file
+# {"docs": [{"name": ..., "cwd": ..., "blocks": [[name, source], ...]}, ...], "out": path};
+# writes {document name: "" or the failing block's name and traceback} to "out".
 RUN_BLOCKS = """
 import json, os, sys, traceback
 spec = json.load(open(sys.argv[1]))
-os.chdir(spec["cwd"])
 import matplotlib
 matplotlib.use("Agg")
+import matplotlib.pyplot as plt
 import jax
 jax.config.update("jax_numpy_rank_promotion", "raise")
-scope = {"__name__": "__notebook__"}
-for name, src in spec["blocks"]:
-    try:
-        exec(compile(src, name, "exec"), scope)
-    except BaseException:
-        sys.exit(f"{name} failed:\\n" + traceback.format_exc()[-4000:])
+errors = {}
+for doc in spec["docs"]:
+    os.chdir(doc["cwd"])
+    scope, errors[doc["name"]] = {"__name__": "__notebook__"}, ""
+    for name, src in doc["blocks"]:
+        try:
+            exec(compile(src, name, "exec"), scope)
+        except BaseException:
+            errors[doc["name"]] = f"{name} failed:\\n" + traceback.format_exc()[-4000:]
+            break
+    del scope
+    plt.close("all")
+json.dump(errors, open(spec["out"], "w"))
 """
 
 
@@ -139,7 +149,7 @@ class Background:
     callable, a mark decorates it) and gets what ``job(ctx)`` returned, or what it raised,
     from ``background.result(job)``. ``ctx`` has ``tmp`` (a fresh directory), ``popen``
     (``subprocess.Popen`` whose process, and what it starts, is killed if the session ends
-    first), ``kill_when``, ``run_blocks`` and ``fake_dataset``. A job only starts and watches
+    first), ``kill_when``, ``run_blocks``, ``run_documents`` and ``fake_dataset``. A job only starts and watches
     subprocesses: JAX work in this process would land in the middle of another test (and in
     what the tests that count compilations count). Under pytest-xdist, or for a test not
     collected at the start, the job starts when its test asks for it."""
@@ -162,6 +172,7 @@ class Background:
             tmp.mkdir()
             ctx = types.SimpleNamespace(tmp=tmp, popen=self._popen, kill_when=self._kill_when,
                                         run_blocks=self._run_blocks,
+                                        run_documents=self._run_documents,
                                         fake_dataset=write_fake_dataset)
             self._futures[job] = self._pool.submit(self._timed, job, ctx)
         return self._futures[job]
@@ -193,16 +204,26 @@ class Background:
         err = p.communicate(timeout=900)[1]
         return "" if p.returncode == 0 else err.strip()[-2000:] or f"exit {p.returncode}"
 
-    def _run_blocks(self, blocks, cwd, tmp) -> str:
-        """Run ``[(name, source), ...]`` in order in one namespace in a child process whose
-        working directory is ``cwd`` (``RUN_BLOCKS``); "" when every block ran, else the
-        failing block's name and traceback."""
-        spec = Path(tmp) / "blocks.json"
-        spec.write_text(json.dumps(dict(cwd=str(cwd), blocks=[list(b) for b in blocks])))
+    def _run_documents(self, docs, tmp) -> dict[str, str]:
+        """Run ``{name: (cwd, [(block name, source), ...])}`` in one child process, each
+        document's blocks in order in a namespace of its own with ``cwd`` its working
+        directory (``RUN_BLOCKS``): per document, "" when every block ran, else the failing
+        block's name and traceback (every document's, when the process itself failed)."""
+        spec, out = Path(tmp) / "documents.json", Path(tmp) / "errors.json"
+        spec.write_text(json.dumps(dict(out=str(out), docs=[
+            dict(name=n, cwd=str(cwd), blocks=[list(b) for b in blocks])
+            for n, (cwd, blocks) in docs.items()])))
         p = self._popen([sys.executable, "-c", RUN_BLOCKS, str(spec)], stdout=subprocess.DEVNULL,
                         stderr=subprocess.PIPE, text=True)
-        err = p.communicate(timeout=1200)[1]
-        return "" if p.returncode == 0 else err.strip()[-5000:] or f"exit {p.returncode}"
+        err = p.communicate(timeout=1800)[1]
+        if p.returncode == 0 and out.exists():
+            return json.loads(out.read_text())
+        return dict.fromkeys(docs, err.strip()[-5000:] or f"exit {p.returncode}")
+
+    def _run_blocks(self, blocks, cwd, tmp) -> str:
+        """``_run_documents`` of one document: "" when every block ran, else the failing
+        block's name and traceback."""
+        return self._run_documents({"blocks": (cwd, blocks)}, tmp)["blocks"]
 
     def close(self):
         with self._lock:
@@ -285,6 +306,7 @@ MAPS = {"most": 0, "releases": 0}
 # JAX reports them, rgm_jax.timing) and XLA programs compiled, for the session's summary: what
 # the suite's time goes to, chosen from measurements (pytest's --durations gives the tests).
 FILES: dict[str, list[float]] = {}
+TESTS: list[tuple[str, float, float, int]] = []  # with RGM_JAX_TEST_TIMES=path, written there
 _PROGRAMS = [0]
 
 
@@ -302,14 +324,18 @@ def pytest_runtest_protocol(item, nextitem):
 
     t, c, n = time.monotonic(), timing.compile_seconds(), _PROGRAMS[0]
     yield
+    t, c, n = time.monotonic() - t, timing.compile_seconds() - c, _PROGRAMS[0] - n
     row = FILES.setdefault(item.path.name, [0, 0.0, 0.0, 0])
-    row[0] += 1
-    row[1] += time.monotonic() - t
-    row[2] += timing.compile_seconds() - c
-    row[3] += _PROGRAMS[0] - n
+    for k, v in enumerate((1, t, c, n)):
+        row[k] += v
+    TESTS.append((item.nodeid, round(t, 2), round(c, 2), n))
 
 
 def pytest_terminal_summary(terminalreporter):
+    if TESTS and (out := os.environ.get("RGM_JAX_TEST_TIMES")):  # every test's row, as JSON
+        Path(out).write_text(json.dumps(
+            [dict(zip(("test", "wall_s", "compile_s", "programs"), r)) for r in TESTS],
+            indent=0))
     if FILES:
         rows = sorted(FILES.items(), key=lambda kv: -kv[1][1])
         terminalreporter.write_sep("-", "time by test file (this process; background jobs "

@@ -100,6 +100,7 @@ def test_map_ids_name_layouts():
     assert ids[0] == ids[2] and ids[1] == ids[3] and ids[0] != ids[1]
 
 
+@pytest.mark.slow
 def test_planning_with_an_oracle_heuristic():
     occ = np.zeros((2, 32, 32), bool)
     occ[:, 4:28, 15:17] = True

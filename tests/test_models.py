@@ -116,6 +116,7 @@ def test_discriminator_shapes_and_gate(disc, inputs):
     assert jax.jit(lambda v: D.apply(v, h, q, train=False))(v2).shape == (B,)
 
 
+@pytest.mark.slow
 def test_stacked_call_equals_separate_calls(disc, inputs):
     """One call over G groups normalises each group by its own statistics."""
     D, v = disc

@@ -104,6 +104,7 @@ def _gaps(step_stats: bool) -> tuple[float, float]:
     return float(gap(v_set, q, m, z)), float(gap(v_set, qh, mh, zh))
 
 
+@pytest.mark.slow
 def test_eval_mode_is_train_mode_once_statistics_settle():
     """Running averages settled on one batch: with per-step statistics eval mode gives train
     mode's output on that batch (to float32) and close to it on a held-out batch from the
@@ -116,6 +117,7 @@ def test_eval_mode_is_train_mode_once_statistics_settle():
     assert held_out < 0.5 * held_out_shared, (held_out, held_out_shared)
 
 
+@pytest.mark.slow
 def test_per_step_gru_rows_and_inference_past_T():
     """step_gru: the GRU blocks hold T rows of weights (drawn independently), nothing else
     does; running more steps than T keeps the first T outputs and reuses the last row."""
@@ -151,6 +153,7 @@ def test_configs_saved_before_per_step_statistics_load_as_shared():
         dataclasses.replace(CFG, T_infer=CFG.T - 1)
 
 
+@pytest.mark.slow
 def test_recomputed_statistics_make_eval_mode_train_mode_on_their_batch():
     """recompute_stats on one batch: eval mode then normalises every step exactly as train
     mode does on that batch. Shared statistics are refused by name."""

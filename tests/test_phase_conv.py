@@ -105,6 +105,7 @@ def _g_programs(cfg):
             jax.jit(logits_and_grads, compiler_options=O0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("field,forms,kernel", [
     ("g_conv", ("phases", "direct"), "enc_0"),  # a kernel the form computes
     ("thin_conv", ("taps", "direct"), "enc_z"),  # models/thin_conv.py: the input CBRs, "out"

@@ -1,6 +1,9 @@
 """The batched planner against invariants, exact optima and its own contract.
 
-Compilation dominates: every config below is compiled once per session and shared.
+Compilation dominates (each planner program takes seconds to compile, more the more halvings
+its buffer has): a test that needs "some planner program" runs ``SMALL`` on the four maps
+with ``SMALL_KEYS``-shaped keys, one program for all of them, and a test that varies one
+setting varies it from ``SMALL``.
 """
 
 from __future__ import annotations
@@ -43,8 +46,23 @@ OPT = np.array([geometry.optimal_cost(o, s, g)[0]
 BUDGET = 3000  # the stated budget within which RRT* must come within 5 % of the optimum
 CFG = PlannerConfig(algorithm="rrt_star", iterations=BUDGET, max_nodes=3072, step=3.0,
                     record_every=100)
+# The shared program: 300 iterations in a buffer of two halvings (512, then 256 slots used)
+SMALL = CFG.replace(iterations=300, max_nodes=512)
+SMALL_KEYS = (2, len(OCC))  # seeds x problems
 
 
+def _small_keys(seed):
+    return jax.random.split(jax.random.key(seed), SMALL_KEYS)
+
+
+def _run_small(keys, heur=None, **changes):
+    """``SMALL`` (with ``changes``) on the four maps, given their optima."""
+    return jax.device_get(plan_batch(OCC, START, GOAL, heur, keys, SMALL.replace(**changes),
+                                     opt_cost_B=OPT))
+
+
+# The statistical tests (32 seeds x 3000 iterations, and HRRT* beside it) are slow: a program
+# of their own each, and seconds of planning.
 @pytest.fixture(scope="module")
 def rrt_star_runs():
     keys = jax.random.split(jax.random.key(0), (S, len(OCC)))
@@ -65,6 +83,7 @@ def test_optima_are_what_the_maps_say():
     assert all(OPT[1:] > np.linalg.norm(GOAL[1:] - START[1:], axis=1) + 1.0)
 
 
+@pytest.mark.slow
 def test_tree_edges_free_and_costs_exact(rrt_star_runs):
     res = rrt_star_runs
     for s in range(4):
@@ -78,6 +97,7 @@ def test_tree_edges_free_and_costs_exact(rrt_star_runs):
             assert par[0] == 0 and cost[0] == 0
 
 
+@pytest.mark.slow
 def test_paths_free_and_cost_matches(rrt_star_runs):
     res = rrt_star_runs
     for s in range(S):
@@ -93,6 +113,7 @@ def test_paths_free_and_cost_matches(rrt_star_runs):
             assert length == pytest.approx(float(res.cost[s, b]), rel=1e-4)
 
 
+@pytest.mark.slow
 def test_rrt_star_converges_and_never_beats_the_optimum(rrt_star_runs):
     res = rrt_star_runs
     # Every seed solves the first three; the one-cell gap defeats some seeds at this budget
@@ -115,26 +136,24 @@ def test_rrt_star_converges_and_never_beats_the_optimum(rrt_star_runs):
     assert (hit[res.cost < target * (1 - 1e-6)] > 0).all()
 
 
-def test_same_key_same_result_different_key_different_tree(rrt_star_runs):
-    keys = jax.random.split(jax.random.key(0), (S, len(OCC)))
-    small = CFG.replace(iterations=300)
-    a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[:2], small))
-    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[:2], small))
+def test_same_key_same_result_different_key_different_tree():
+    keys = _small_keys(0)
+    a, b = _run_small(keys), _run_small(keys)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
-    # A seed's run does not depend on which other seeds share the batch (up to fusion ulps).
-    c = jax.device_get(plan_batch(OCC, START, GOAL, None, keys[0], small))
-    np.testing.assert_allclose(c.cost_curve, a.cost_curve[0], rtol=1e-5)
-    np.testing.assert_array_equal(c.first_iter, a.first_iter[0])
-    assert not np.array_equal(rrt_star_runs.tree.x[0], rrt_star_runs.tree.x[1])
+    # A seed's run does not depend on which other seeds share the batch: seed 0's rows are
+    # the same beside another seed 1 (in one vmapped chunk, the same program)
+    c = _run_small(keys.at[1].set(_small_keys(1)[1]))
+    for x, y in zip(jax.tree.leaves(c), jax.tree.leaves(a), strict=True):
+        np.testing.assert_array_equal(x[0], y[0])
+    assert not np.array_equal(c.tree.x[1], a.tree.x[1])
+    assert not np.array_equal(a.tree.x[0], a.tree.x[1])
 
 
 def test_chunking_does_not_change_results():
-    keys = jax.random.split(jax.random.key(4), len(OCC))
-    small = CFG.replace(iterations=300)  # default chunk: all 4 rows at once (the program the
-    # next tests compile too)
-    a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small.replace(chunk=1)))
-    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small))
+    keys = _small_keys(4)
+    # the default chunk runs all 8 rows at once
+    a, b = _run_small(keys, chunk=1), _run_small(keys)
     np.testing.assert_allclose(a.cost_curve, b.cost_curve, rtol=1e-5)
     np.testing.assert_array_equal(a.first_iter, b.first_iter)
     np.testing.assert_array_equal(a.nodes, b.nodes)
@@ -144,7 +163,8 @@ def test_chunking_does_not_change_results():
     # A small k_near: near sets truncated, mostly in blocks that did not overflow.
     ("rrt_star", {"k_near": 8}),
     # A heuristic crowds nodes into few buckets; small buckets overflow; k-nearest sets.
-    ("hrrt_star_informed", {"neighbors": "knn", "bucket_cap": 4}),
+    pytest.param("hrrt_star_informed", {"neighbors": "knn", "bucket_cap": 4},
+                 marks=pytest.mark.slow),
 ])
 def test_grid_index_gives_the_scans_results_bit_for_bit(alg, extra):
     """The bucket grid changes where queries look, not what they find: the same trees, paths
@@ -180,11 +200,8 @@ def test_grid_index_gives_the_scans_results_bit_for_bit(alg, extra):
 
 def test_relaxation_and_doubling_agree():
     """Two exact subtree updates, written differently, give the same trees."""
-    keys = jax.random.split(jax.random.key(6), len(OCC))
-    small = CFG.replace(iterations=300)
-    a = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, small))
-    b = jax.device_get(plan_batch(OCC, START, GOAL, None, keys,
-                                  small.replace(cost_update="relax")))
+    keys = _small_keys(6)
+    a, b = _run_small(keys), _run_small(keys, cost_update="relax")
     np.testing.assert_array_equal(a.tree.parent, b.tree.parent)
     np.testing.assert_allclose(a.tree.cost, b.tree.cost, rtol=1e-5, atol=1e-4)
 
@@ -240,50 +257,52 @@ def test_every_iteration_keeps_the_tree_exact():
     assert 0 < leaf_rewires < rewires  # and both kinds of update: leaves alone, subtrees
 
 
-def test_hrrt_star_with_corridor_finds_first_path_sooner():
+@pytest.mark.slow
+def test_hrrt_star_with_corridor_finds_first_path_sooner(rrt_star_runs):
     # The bug trap: uniform sampling rarely finds the way out of the trap's mouth.
+    # RRT*: the fixture's runs on it; HRRT*: the same budget and keys
     b = 2
     corr = geometry.corridor(OCC[b], START[b], GOAL[b], 0.1).astype(np.float32)
-    keys = jax.random.split(jax.random.key(1), (S, 1))
-    base = CFG.replace(iterations=1500)
-    r_u = plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1], None, keys, base)
+    keys = jax.random.split(jax.random.key(0), (S, len(OCC)))[:, b:b + 1]
+    r_u = jax.tree.map(lambda x: x[:, b:b + 1], rrt_star_runs)
     r_h = plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1], corr[None], keys,
-                     base.replace(algorithm="hrrt_star", heuristic_prob=0.6))
+                     CFG.replace(algorithm="hrrt_star", heuristic_prob=0.6))
     fu = np.where(r_u.success, r_u.first_iter, 10**6)
     fh = np.where(r_h.success, r_h.first_iter, 10**6)
     assert np.median(fh) < np.median(fu), (np.median(fh), np.median(fu))
     assert np.median(r_h.cost) <= np.median(r_u.cost)
 
 
-@pytest.mark.parametrize("alg", ["rrt", "informed_rrt_star", "hrrt_star_informed", "knn"])
+def _paths_free(r, occ_B):
+    """Every found path of a [seeds, problems] result is collision-free."""
+    for s, b in zip(*np.nonzero(r.success), strict=True):
+        p = r.path[s, b, :int(r.path_len[s, b])].astype(np.float64)
+        assert geometry.segments_free_np(occ_B[b], p[:-1], p[1:]).all(), (s, b)
+
+
+# RRT: test_refilled_slots_give_the_chunks_results
+@pytest.mark.slow
+@pytest.mark.parametrize("alg", ["informed_rrt_star", "hrrt_star_informed", "knn"])
 def test_other_algorithms_solve_and_stay_valid(alg):
     b = 1
     knn = alg == "knn"
     cfg = PlannerConfig(algorithm="rrt_star" if knn else alg, iterations=1500, max_nodes=2048,
-                        step=3.0, stop_at_first=(alg == "rrt"),
-                        neighbors="knn" if knn else "radius")
+                        step=3.0, neighbors="knn" if knn else "radius")
     heur = geometry.corridor(OCC[b], START[b], GOAL[b], 0.2)[None].astype(np.float32)
     keys = jax.random.split(jax.random.key(2), (8, 1))
     r = jax.device_get(plan_batch(OCC[b:b + 1], START[b:b + 1], GOAL[b:b + 1],
                                   heur if "hrrt" in alg else None, keys, cfg))
     assert r.success.all()
     assert (r.cost >= OPT[b] * (1 - 1e-5)).all()
-    for s in range(8):
-        L = int(r.path_len[s, 0])
-        p = r.path[s, 0, :L].astype(np.float64)
-        assert geometry.segments_free_np(OCC[b], p[:-1], p[1:]).all()
-    if alg == "rrt":
-        # RRT stops at its first path: done when found, and no rewiring ever changed costs.
-        np.testing.assert_array_equal(r.done_iter, r.first_iter)
-        np.testing.assert_allclose(r.cost, r.first_cost)
-    else:
-        assert np.median(r.cost) < 1.10 * OPT[b]
+    _paths_free(r, OCC[b:b + 1])
+    assert np.median(r.cost) < 1.10 * OPT[b]
 
 
 def test_refilled_slots_give_the_chunks_results():
     """Runs that stop at their first path hand their slot to the next run: every row's result
     is what chunks run to their slowest row give (rows of different lengths share slots),
-    and a path cut at ``max_path`` points is the uncut path's start."""
+    and a path cut at ``max_path`` points is the uncut path's start. And RRT's results are
+    valid: free paths, never below the optimum, done when found, no cost ever rewired."""
     cfg = PlannerConfig(algorithm="rrt", iterations=2000, max_nodes=2001, record_every=50,
                         stop_at_first=True, chunk=4, keep_tree=False)
     keys = jax.random.split(jax.random.key(3), (6, len(OCC)))
@@ -298,13 +317,20 @@ def test_refilled_slots_give_the_chunks_results():
     found = chunked.success
     assert (refilled.path_len[found] > 8).all()  # every path was cut, and reports its length
     np.testing.assert_array_equal(refilled.path, chunked.path[:, :, :8])
+    _paths_free(chunked, OCC)
+    assert (chunked.cost[found] >= np.broadcast_to(OPT, found.shape)[found] * (1 - 1e-5)).all()
+    np.testing.assert_array_equal(chunked.done_iter[found], chunked.first_iter[found])
+    np.testing.assert_array_equal(chunked.cost, chunked.first_cost)
 
 
 def test_unreachable_goal_is_no_error():
     occ = np.zeros((1, 16, 16), bool)
     occ[0, :, 8] = True
-    r = plan_batch(occ, [[2.5, 2.5]], [[12.5, 2.5]], config=PlannerConfig(iterations=200))
+    r = plan_batch(occ, [[2.5, 2.5]], [[12.5, 2.5]], config=TINY)
     assert not bool(r.success[0]) and not np.isfinite(r.cost[0]) and int(r.path_len[0]) == 0
+
+
+TINY = PlannerConfig(iterations=200, max_nodes=256)  # one program for the 16 x 16 map's tests
 
 
 def _small():
@@ -334,7 +360,7 @@ def test_bad_input_is_named(change, match):
 
 def test_bad_heuristics():
     occ, s, g = _small()
-    cfg = PlannerConfig(algorithm="hrrt_star", iterations=100)
+    cfg = TINY.replace(algorithm="hrrt_star")
     with pytest.raises(ValueError, match="pass heuristic_BxHxW"):
         plan_batch(occ, s, g, None, config=cfg)
     with pytest.raises(ValueError, match=r"shape \(1, h, w\)"):
@@ -413,7 +439,7 @@ def test_informed_samples_stay_in_the_ellipse():
 
 def test_single_problem_api_matches_batch():
     occ, s, g = _small()
-    cfg = PlannerConfig(iterations=200)
+    cfg = TINY
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         one = plan(occ[0], s[0], g[0], key=jax.random.key(5), config=cfg)
@@ -421,25 +447,22 @@ def test_single_problem_api_matches_batch():
     np.testing.assert_array_equal(one.cost, batch.cost[0])
 
 
+@pytest.mark.slow
 def test_common_random_numbers_pair_the_algorithms():
     """Same key, same uniform samples: HRRT* that never samples its heuristic is RRT* bit for
     bit, and Informed RRT* grows RRT*'s tree until its first path."""
-    b = slice(1, 3)  # the wall and the bug trap
-    heur = np.stack([geometry.corridor(OCC[i], START[i], GOAL[i], 0.2) for i in (1, 2)])
-    keys = jax.random.split(jax.random.key(4), (4, 2))
-    base = PlannerConfig(algorithm="rrt_star", iterations=600, max_nodes=1024, step=3.0)
-
-    def run(alg, h=None, **kw):
-        return jax.device_get(plan_batch(OCC[b], START[b], GOAL[b], h, keys,
-                                         base.replace(algorithm=alg, **kw)))
-
-    rrt_, never_h = run("rrt_star"), run("hrrt_star", heur.astype(np.float32), heuristic_prob=0.0)
+    heur = np.stack([geometry.corridor(o, s, g, 0.2) for o, s, g in zip(OCC, START, GOAL,
+                                                                         strict=True)])
+    keys = _small_keys(4)
+    rrt_ = _run_small(keys)
+    never_h = _run_small(keys, heur.astype(np.float32), algorithm="hrrt_star",
+                         heuristic_prob=0.0)
     for f in ("cost", "first_iter", "first_cost", "nodes", "cost_curve"):
         np.testing.assert_array_equal(getattr(never_h, f), getattr(rrt_, f), err_msg=f)
     for f in ("x", "y", "parent", "cost"):
         np.testing.assert_array_equal(getattr(never_h.tree, f), getattr(rrt_.tree, f), err_msg=f)
-    informed = run("informed_rrt_star")
-    assert (rrt_.first_iter >= 0).all()
+    informed = _run_small(keys, algorithm="informed_rrt_star")
+    assert (rrt_.first_iter >= 0).sum() >= 4  # runs with a path, where informed sampling starts
     np.testing.assert_array_equal(informed.first_iter, rrt_.first_iter)
     np.testing.assert_array_equal(informed.first_cost, rrt_.first_cost)
     assert not np.array_equal(informed.cost_curve, rrt_.cost_curve)  # then they part
@@ -468,25 +491,26 @@ def test_buffer_prefixes_for_any_buffer_size():
     assert float(got[0, 600]) == 0
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_buffer_while_the_tree_fits():
-    keys = jax.random.split(jax.random.key(6), len(OCC))
-    cfg = CFG.replace(iterations=400)
-    res = [jax.device_get(plan_batch(OCC, START, GOAL, None, keys, cfg.replace(max_nodes=N),
-                                     opt_cost_B=OPT)) for N in (2048, 2049, 6001)]
+    # 512 slots (halved to 256), 513 (to 512, 256) and 1500 (to 1024, 512, 256)
+    keys = _small_keys(6)
+    res = [_run_small(keys, max_nodes=N) for N in (512, 513, 1500)]
     for r in res[1:]:
         for f in ("cost", "first_iter", "first_cost", "cost_curve", "hit_iter", "nodes",
                   "n_checks", "n_truncated", "n_scans", "path_len"):
             np.testing.assert_array_equal(getattr(r, f), getattr(res[0], f), err_msg=f)
         n = int(res[0].nodes.max())
-        assert n < 2048
+        assert 256 < n < 512  # past the first halving, within every buffer
         for f in ("x", "y", "parent", "cost", "goal_dist"):
-            np.testing.assert_array_equal(getattr(r.tree, f)[:, :n],
-                                          getattr(res[0].tree, f)[:, :n], err_msg=f)
+            np.testing.assert_array_equal(getattr(r.tree, f)[..., :n],
+                                          getattr(res[0].tree, f)[..., :n], err_msg=f)
 
 
-@pytest.mark.parametrize("alg,ratio", [("rrt", 1.4), ("rrt_star", 1.05), ("hrrt_star", 1.05),
-                                       ("informed_rrt_star", 1.05),
-                                       ("hrrt_star_informed", 1.05)])
+@pytest.mark.parametrize("alg,ratio", [
+    ("rrt", 1.4), ("rrt_star", 1.05),  # the fast tier's; the heuristic and informed ones slow
+    *(pytest.param(a, 1.05, marks=pytest.mark.slow)
+      for a in ("hrrt_star", "informed_rrt_star", "hrrt_star_informed"))])
 def test_stop_at_target_keeps_the_full_runs_hits(alg, ratio):
     """A run stopped within ``ratio`` of its optimum (its slot refilled) reports the full
     run's first-path and target iterations bit for bit, and marks what it did not run to see.
@@ -535,14 +559,15 @@ def test_stop_at_target_keeps_the_full_runs_hits(alg, ratio):
 
 def test_a_start_that_reaches_the_goal_is_a_path_at_iteration_zero():
     """Start within goal_radius of the goal, the segment free (start == goal too): solved
-    before the first iteration, by the root itself (the program test_chunking compiles)."""
-    keys = jax.random.split(jax.random.key(9), len(OCC))
+    before the first iteration, by the root itself (the shared program)."""
     d = np.array([0.0, 0.5, 1.2, 1.0])[:, None] * np.array([[0.6, 0.8]])
     goal = START + d
-    r = jax.device_get(plan_batch(OCC, START, goal, None, keys, CFG.replace(iterations=300)))
+    r = jax.device_get(plan_batch(OCC, START, goal, None, _small_keys(9), SMALL))
     assert r.success.all() and (r.first_iter == 0).all()
-    np.testing.assert_allclose(r.cost, np.linalg.norm(d, axis=1), atol=1e-6)
+    cost = np.broadcast_to(np.linalg.norm(d, axis=1), r.cost.shape)
+    np.testing.assert_allclose(r.cost, cost, atol=1e-6)
     np.testing.assert_allclose(r.first_cost, r.cost, rtol=1e-6)  # later nodes: rounding only
-    assert (r.path_len[:3] == 2).all()  # the last one's tree found an equal path by rounding
-    np.testing.assert_allclose(r.path[:, 0], START, atol=1e-6)
-    np.testing.assert_allclose(r.path[np.arange(4), r.path_len - 1], goal, atol=1e-6)
+    assert (r.path_len[:, :3] == 2).all()  # the last one's tree found an equal path by rounding
+    np.testing.assert_allclose(r.path[:, :, 0], np.broadcast_to(START, (2, 4, 2)), atol=1e-6)
+    end = np.take_along_axis(r.path, (r.path_len - 1)[..., None, None], 2)[:, :, 0]
+    np.testing.assert_allclose(end, np.broadcast_to(goal, end.shape), atol=1e-6)

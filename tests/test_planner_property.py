@@ -52,6 +52,7 @@ def _clear_segment(occ_NxN, a_2, b_2, margin=1e-3) -> bool:
     return all(geometry.segments_free_np(occ_NxN, p[None], q[None])[0] for p, q in ends)
 
 
+@pytest.mark.slow  # 30 examples, a planner program per algorithm
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(density=st.floats(0.0, 0.6), seed=st.integers(0, 2**31 - 1),
        starts=st.lists(point, min_size=B, max_size=B), goals=st.lists(point, min_size=B,

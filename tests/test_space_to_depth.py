@@ -79,6 +79,7 @@ def _d_programs(cfg):
     return init, jax.jit(logits_and_grads, compiler_options=O0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("field,forms", [("d_conv", ("space_to_depth", "direct")),
                                          ("thin_conv", ("taps", "direct"))])
 def test_discriminator_is_the_same_function_either_way(field, forms):

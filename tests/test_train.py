@@ -68,6 +68,7 @@ def test_pixel_loss_decreases(batch):
     assert np.mean(pix[-3:]) < 0.8 * pix[0], pix
 
 
+@pytest.mark.slow
 def test_sweep_member_matches_single_run(batch):
     # In float64 (as the data-parallel test, tests/test_sharded.py): the vmapped and the single
     # program sum in different orders, which float32 amplifies through the gradients'
@@ -142,6 +143,7 @@ def test_sweep_member_matches_single_run(batch):
     assert train.sweep_workers(1) == 1 and 1 <= train.sweep_workers(64) <= 64
 
 
+@pytest.mark.slow
 def test_batchnorm_in_closed_form_is_the_same_step(batch):
     """Two steps with BatchNorm's closed-form gradient (the default) and with JAX's derivative
     of its forward (``bn_grad="autodiff"``, the step before the closed form existed): the same
@@ -175,6 +177,7 @@ def test_batchnorm_in_closed_form_is_the_same_step(batch):
     assert r.config.bn_grad == "autodiff" and a.config.bn_grad == "analytic"
 
 
+@pytest.mark.slow
 def test_an_explicit_key_drives_the_noise(batch):
     st = train.init_state(jax.random.key(3), CFG)
     step = jax.jit(train.train_step, compiler_options=UNOPTIMISED)  # a program of its own

@@ -30,6 +30,7 @@ def test_run_writes_its_files(full_run, run_files, tiny):
                                                     run_files.leaves(res["state"]), strict=True))
 
 
+@pytest.mark.slow
 def test_a_checkpoint_without_optimizer_state_loads_the_same_model(full_run, tmp_path):
     st = full_run[1]["state"]
     ship = checkpoint.export(full_run[0], tmp_path / "ship")
@@ -133,6 +134,7 @@ def test_cli_settings_reach_the_right_config():
                  "--no-progress"]) == 2
 
 
+@pytest.mark.slow
 def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
     # 2 problems of 32 x 32, 2 seeds, 300 iterations: the planner programs of the next test's
     # 32 x 32 maps, compiled once for both
@@ -155,6 +157,7 @@ def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
     assert (out / "eval_speedups.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_eval_on_any_folder_of_maps(full_run, tmp_path):
     """``rgm-jax eval --maps DIR``: map files of two sizes and problems.json, one group named
     after the folder, the optimum computed where it is not given; bad entries named."""
@@ -191,6 +194,7 @@ def test_eval_on_any_folder_of_maps(full_run, tmp_path):
                  "--no-progress"]) == 2
 
 
+@pytest.mark.slow
 def test_heuristic_and_plan_with_a_checkpoint_on_a_map_of_another_size(full_run, tmp_path):
     run, start, goal = str(full_run[0]), "30.5,32.5", "5.5,32.5"
     common = ["--map", "examples/bugtrap.map", "--start", start, "--goal", goal]
