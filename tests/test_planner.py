@@ -310,17 +310,17 @@ def test_refilled_slots_give_the_chunks_results():
                                          cfg.replace(max_path=8), opt_cost_B=OPT))
     chunked = jax.device_get(plan_batch(OCC, START, GOAL, None, keys, cfg.replace(refill=False),
                                         opt_cost_B=OPT))
-    assert refilled.success.mean() > 0.9 and len(np.unique(refilled.done_iter)) > 12
-    same = jax.tree.map(lambda a, b: np.array_equal(a, b, equal_nan=True),
-                        refilled.replace(path=0), chunked.replace(path=0))
-    assert all(jax.tree.leaves(same)), same
     found = chunked.success
-    assert (refilled.path_len[found] > 8).all()  # every path was cut, and reports its length
-    np.testing.assert_array_equal(refilled.path, chunked.path[:, :, :8])
     _paths_free(chunked, OCC)
     assert (chunked.cost[found] >= np.broadcast_to(OPT, found.shape)[found] * (1 - 1e-5)).all()
     np.testing.assert_array_equal(chunked.done_iter[found], chunked.first_iter[found])
     np.testing.assert_array_equal(chunked.cost, chunked.first_cost)
+    assert refilled.success.mean() > 0.9 and len(np.unique(refilled.done_iter)) > 12
+    same = jax.tree.map(lambda a, b: np.array_equal(a, b, equal_nan=True),
+                        refilled.replace(path=0), chunked.replace(path=0))
+    assert all(jax.tree.leaves(same)), same
+    assert (refilled.path_len[found] > 8).all()  # every path was cut, and reports its length
+    np.testing.assert_array_equal(refilled.path, chunked.path[:, :, :8])
 
 
 def test_unreachable_goal_is_no_error():
