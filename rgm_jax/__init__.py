@@ -54,6 +54,7 @@ _EXPORTS = {
     "generate_map": ("rgm_jax.maps", "generate"),
     "generate_maps": ("rgm_jax.maps", "generate_batch"),
     "load_map": ("rgm_jax.mapio", "load_map"),
+    "load_scenarios": ("rgm_jax.mapio", "load_scenarios"),
     "save_map": ("rgm_jax.mapio", "save_map"),
     "make_problem": ("rgm_jax.problems", "make_problem"),
     "optimal_cost": ("rgm_jax.geometry", "optimal_cost"),

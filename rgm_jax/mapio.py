@@ -7,6 +7,7 @@
 - ``.npz``: the first array, or ``key``; same rule as ``.npy``.
 - MovingAI ``.map``: ``type octile`` / ``height`` / ``width`` / ``map`` then rows of
   ``.`` ``G`` ``S`` (free) and ``@`` ``O`` ``T`` ``W`` (blocked).
+- MovingAI ``.scen`` (``load_scenarios``): the problems that come with ``.map`` files.
 - MPD ``.npz`` (the Neural A* Motion Planning Dataset, ``load_mpd``): many maps per file,
   ``arr_0`` / ``arr_4`` / ``arr_8`` = train / validation / test maps ``[n, 32, 32]`` with
   **1 = free**, 0 = obstacle; ``arr_1`` / ``arr_5`` / ``arr_9`` their one-hot goal cells.
@@ -14,6 +15,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 from pathlib import Path
 
@@ -145,6 +148,124 @@ def save_map(path, occ: np.ndarray) -> None:
         save_movingai(path, occ)
     else:
         save_png(path, occ)
+
+
+# ---------------------------------------------------------------------------------------------
+# MovingAI scenarios (movingai.com/benchmarks/formats.html): the problems beside the .map files
+# ---------------------------------------------------------------------------------------------
+
+
+class ScenarioFormatError(ValueError):
+    """A scenario file that cannot be read; the message names the file and the line."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One problem of a ``.scen`` file, in the project's convention: ``start`` and ``goal`` are
+    ``(x, y)`` cell centres (the file's cell ``(x, y)`` plus 0.5; x along columns, y along rows
+    from the top). ``octile_length`` is the file's optimal length, 8-connected without corner
+    cutting: an upper bound on the any-angle optimum, a check, never the optimum itself.
+    ``width`` and ``height`` are the map's, as the file states them (None in version 0)."""
+
+    map: str  # the map file as the scenario names it (may include a folder)
+    bucket: int
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    octile_length: float
+    width: int | None
+    height: int | None
+    line: int  # 1-based line in the file, for messages
+
+
+def load_scenarios(path) -> list[Scenario]:
+    """Every problem of a MovingAI ``.scen`` file: ``version 1`` (bucket, map, width, height,
+    start x, start y, goal x, goal y, optimal length; tab-separated) or the headerless
+    version 0 (no width and height). Raises ScenarioFormatError naming the file and line of
+    an unknown version, a line with the wrong number of fields, a field that is not a number
+    where one is due, a negative coordinate, a start or goal outside the stated size, or a
+    negative or non-finite length."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{path}: no such scenario file")
+    try:
+        lines = p.read_text().splitlines()
+    except UnicodeDecodeError as e:
+        raise ScenarioFormatError(f"{path}: not a text scenario file ({e})") from e
+    first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
+    if first is None:
+        return []
+    head = lines[first].split()
+    if head[0].lower() == "version":
+        if len(head) != 2 or head[1] not in ("0", "0.0", "1", "1.0"):
+            raise ScenarioFormatError(f"{path}:{first + 1}: unknown scenario version "
+                                      f"{lines[first].strip()!r} (versions 0 and 1 are read)")
+        version, body = int(float(head[1])), first + 1
+    else:
+        version, body = 0, first
+    n_fields = 9 if version == 1 else 7
+    out = []
+    for i in range(body, len(lines)):
+        text = lines[i].rstrip("\r\n")
+        if not text.strip():
+            continue
+        f = text.split("\t") if "\t" in text else text.split()
+        f = [x.strip() for x in f]
+        where = f"{path}:{i + 1}"
+        if len(f) != n_fields:
+            raise ScenarioFormatError(f"{where}: {len(f)} fields, a version {version} line has "
+                                      f"{n_fields} (bucket, map, "
+                                      + ("width, height, " if version == 1 else "")
+                                      + "start x, start y, goal x, goal y, optimal length)")
+        ints = f[2:-1]
+        try:
+            bucket, nums, length = int(f[0]), [int(x) for x in ints], float(f[-1])
+        except ValueError:
+            raise ScenarioFormatError(f"{where}: bucket, sizes and coordinates must be "
+                                      f"integers and the length a number: {text.strip()!r}") from None
+        w, h = (nums[0], nums[1]) if version == 1 else (None, None)
+        sx, sy, gx, gy = nums[-4:]
+        if w is not None and (w < 1 or h < 1):
+            raise ScenarioFormatError(f"{where}: map size {w} x {h} must be positive")
+        for name, x, y in (("start", sx, sy), ("goal", gx, gy)):
+            if x < 0 or y < 0 or (w is not None and (x >= w or y >= h)):
+                raise ScenarioFormatError(f"{where}: {name} cell ({x}, {y}) is outside the "
+                                          + (f"{w} x {h} map" if w is not None else "map"))
+        if not (math.isfinite(length) and length >= 0):
+            raise ScenarioFormatError(f"{where}: optimal length {f[-1]!r} must be a finite "
+                                      "number >= 0")
+        out.append(Scenario(map=f[1], bucket=bucket, start=(sx + 0.5, sy + 0.5),
+                            goal=(gx + 0.5, gy + 0.5), octile_length=length, width=w,
+                            height=h, line=i + 1))
+    return out
+
+
+def save_scenarios(path, scenarios: list[Scenario]) -> None:
+    """Write ``scenarios`` as a version 1 ``.scen`` file (cells: the centres minus 0.5)."""
+    rows = ["version 1"]
+    for sc in scenarios:
+        if sc.width is None:
+            raise ValueError(f"scenario of line {sc.line}: version 1 needs the map's size")
+        cells = [int(math.floor(v)) for v in (*sc.start, *sc.goal)]
+        rows.append("\t".join(map(str, (sc.bucket, sc.map, sc.width, sc.height, *cells,
+                                         f"{sc.octile_length:.8f}"))))
+    Path(path).write_text("\n".join(rows) + "\n")
+
+
+def check_scenario(occ: np.ndarray, sc: Scenario, path) -> None:
+    """Raises ScenarioFormatError naming the file and line when the map does not have the size
+    the scenario states or its start or goal cell is blocked."""
+    H, W = occ.shape
+    where = f"{path}:{sc.line}"
+    if sc.width is not None and (sc.height, sc.width) != (H, W):
+        raise ScenarioFormatError(f"{where}: the scenario says {sc.map} is {sc.width} x "
+                                  f"{sc.height}, the map is {W} x {H}")
+    for name, (x, y) in (("start", sc.start), ("goal", sc.goal)):
+        c, r = int(math.floor(x)), int(math.floor(y))
+        if not (0 <= c < W and 0 <= r < H):
+            raise ScenarioFormatError(f"{where}: {name} cell ({c}, {r}) is outside {sc.map} "
+                                      f"({W} x {H})")
+        if occ[r, c]:
+            raise ScenarioFormatError(f"{where}: {name} cell ({c}, {r}) is blocked in {sc.map}")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,5 +1,6 @@
 """Map files in and out, and ``rgm-jax plan`` end to end on a small map."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -59,6 +60,58 @@ def test_bad_map_files_are_named(tmp_path, occ):
         mapio.load_map(trunc)
     with pytest.raises(FileNotFoundError, match="nope.png"):
         mapio.load_map(tmp_path / "nope.png")
+
+
+# A version 1 scenario file as MovingAI publishes them (tab-separated, cells from the top left)
+SCEN = ("version 1\n"
+        "0\tmaps/m.map\t20\t12\t1\t1\t18\t10\t20.72792206\n"
+        "3\tmaps/m.map\t20\t12\t18\t10\t1\t1\t20.72792206\n")
+
+
+def test_scenarios_read_as_published_and_round_trip(tmp_path, occ):
+    f = tmp_path / "m.map.scen"
+    f.write_text(SCEN)
+    a, b = mapio.load_scenarios(f)
+    assert (a.map, a.bucket, a.width, a.height, a.line) == ("maps/m.map", 0, 20, 12, 2)
+    assert a.start == (1.5, 1.5) and a.goal == (18.5, 10.5)  # cell centres, (x, y)
+    assert b.bucket == 3 and b.start == a.goal and b.octile_length == pytest.approx(20.72792206)
+    for sc in (a, b):
+        mapio.check_scenario(occ, sc, f)
+    mapio.save_scenarios(tmp_path / "again.scen", [a, b])
+    again = mapio.load_scenarios(tmp_path / "again.scen")
+    assert [dataclasses.replace(x, line=0) for x in again] == [
+        dataclasses.replace(x, line=0) for x in (a, b)]
+    # version 0: no header, no size
+    (tmp_path / "v0.scen").write_text("0 m.map 1 1 18 10 19.0\n")
+    (c,) = mapio.load_scenarios(tmp_path / "v0.scen")
+    assert (c.width, c.height, c.start, c.line) == (None, None, (1.5, 1.5), 1)
+
+
+@pytest.mark.parametrize("body, match", [
+    ("version 2\n", r"s.scen:1: unknown scenario version"),
+    ("version 1\n0\tm.map\t20\t12\t1\t1\t18\t10\n", r"s.scen:2: 8 fields.*9"),
+    ("version 1\n\n0\tm.map\t20\t12\t1\tx\t18\t10\t3.0\n", r"s.scen:3: .*integers"),
+    ("version 1\n0\tm.map\t20\t12\t20\t1\t18\t10\t3.0\n", r"s.scen:2: start cell \(20, 1\)"),
+    ("version 1\n0\tm.map\t20\t12\t1\t1\t-1\t10\t3.0\n", r"s.scen:2: goal cell"),
+    ("version 1\n0\tm.map\t20\t12\t1\t1\t18\t10\tnan\n", r"s.scen:2: optimal length"),
+])
+def test_bad_scenario_files_are_named_with_their_line(tmp_path, body, match):
+    (tmp_path / "s.scen").write_text(body)
+    with pytest.raises(mapio.ScenarioFormatError, match=match):
+        mapio.load_scenarios(tmp_path / "s.scen")
+
+
+def test_a_scenario_that_does_not_fit_its_map_is_named(tmp_path, occ):
+    f = tmp_path / "m.map.scen"
+    f.write_text(SCEN)
+    a, _ = mapio.load_scenarios(f)
+    with pytest.raises(mapio.ScenarioFormatError, match=r"m.map.scen:2: .*20 x 12, the map "
+                                                        r"is 12 x 20"):
+        mapio.check_scenario(occ.T.copy(), a, f)
+    blocked = occ.copy()
+    blocked[10, 18] = True
+    with pytest.raises(mapio.ScenarioFormatError, match=r":2: goal cell \(18, 10\) is blocked"):
+        mapio.check_scenario(blocked, a, f)
 
 
 def test_plan_command_writes_a_valid_result(tmp_path, capsys):
