@@ -296,7 +296,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
         sets |= eval_suite.mpd_sets(a.mpd, a.per_family, jax.random.key(a.seed),
                                     state.config.size, gt)
     if a.maps:
-        sets |= eval_suite.folder_sets(a.maps, state.config.size)
+        kw = {} if a.per_map is None else dict(per_map=a.per_map)
+        sets |= eval_suite.folder_sets(a.maps, state.config.size, skip_bad=a.skip_bad, **kw)
     if not sets:
         raise ValueError("nothing to evaluate: pass --data, --mpd and/or --maps")
     radius = checkpoint.disk_radius(meta)
@@ -415,8 +416,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--split", default="test", choices=("test", "val"),
                     help="which split of --data (choices are made on val; default test)")
     ev.add_argument("--mpd", help="directory of MPD .npz files (their test split)")
-    ev.add_argument("--maps", help="any folder of maps (.npy, .png, .map) with problems.json: "
-                                   "[{\"map\", \"start\": [x, y], \"goal\": [x, y]}, ...]")
+    ev.add_argument("--maps", help="any folder of maps (.npy, .png, .map; any shape) with "
+                                   "problems.json: [{\"map\", \"start\": [x, y], \"goal\": "
+                                   "[x, y]}, ...], or with MovingAI .scen files")
+    ev.add_argument("--per-map", type=int, default=None,
+                    help="--maps with .scen files: scenarios a map, spread over its buckets "
+                         "(default: eval_suite.folder_sets')")
+    ev.add_argument("--skip-bad", action="store_true",
+                    help="--maps: leave out bad entries (named in a warning) instead of stopping")
     ev.add_argument("--out", required=True)
     ev.add_argument("--per-family", type=int, default=32)
     ev.add_argument("--seeds", type=int, default=8)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 from pathlib import Path
 
 import jax
@@ -100,63 +101,142 @@ def mpd_sets(mpd_dir, per_family: int, key: jax.Array, model_size: int = 64,
     return out
 
 
-def folder_sets(maps_dir, model_size: int, eps: float = 0.1) -> dict[str, ProblemSet]:
-    """``ProblemSet``s from any folder of maps: ``maps_dir/problems.json`` lists problems
-    ``{"map": "name.npy" | ".png" | ".map", "start": [x, y], "goal": [x, y]}`` (an
-    ``"optimal_cost"`` may be given; otherwise the exact optimum is computed). One set per map
-    size (a set is one batch), all in the group named after the folder; the oracle is the
-    near-optimal corridor (``eps``), resampled to the model's size, as no ground truth comes
-    with the maps. Bad entries are refused with their index and what is wrong."""
+def folder_sets(maps_dir, model_size: int, eps: float = 0.1, *, per_map: int = 8,
+                skip_bad: bool = False) -> dict[str, ProblemSet]:
+    """``ProblemSet``s from any folder of maps of any shape, with its problems in either form:
+
+    - ``maps_dir/problems.json``: ``[{"map": "name.npy" | ".png" | ".map", "start": [x, y],
+      "goal": [x, y]}, ...]`` (an ``"optimal_cost"`` may be given; otherwise the exact optimum
+      is computed);
+    - MovingAI ``.scen`` files (``maps_dir/*.scen``, as downloaded beside their ``.map``
+      files): ``per_map`` scenarios a map, spread evenly over its buckets (all when it has
+      fewer); the map a scenario names is looked up under ``maps_dir`` as written, then by its
+      file name. The exact optimum is computed and checked against the file's octile length,
+      which bounds it from above.
+
+    One set per map shape (a set is one batch), all in the group named after the folder; the
+    oracle is the near-optimal corridor (``eps``), resampled to the model's size, as no ground
+    truth comes with the maps. The model sees every map resampled to its square input (a
+    non-square map stretched, start and goal scaled with it); the planner and the corridor
+    work at the map's own shape. A bad entry (a map that is not there or not readable, a start
+    or goal off the map or blocked, a malformed line) raises ValueError naming its file and
+    entry or line; with ``skip_bad`` it is left out with a warning that names it, and the rest
+    of the folder runs."""
     root = Path(maps_dir)
-    pj = root / "problems.json"
-    if not pj.is_file():
-        raise FileNotFoundError(f"{pj}: no problems.json (a list of {{\"map\", \"start\", "
-                                "\"goal\"}} entries)")
-    try:
-        entries = json.loads(pj.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{pj}: not JSON ({e})") from None
-    if not isinstance(entries, list) or not entries:
-        raise ValueError(f"{pj}: must be a non-empty list of problems")
-    cache, rows = {}, []
-    for i, e in enumerate(entries):
-        where = f"{pj} entry {i}"
-        if not isinstance(e, dict) or not {"map", "start", "goal"} <= set(e):
-            raise ValueError(f"{where}: needs \"map\", \"start\" and \"goal\", got {e!r}")
-        if e["map"] not in cache:
-            occ = mapio.load_map(root / e["map"])
-            if occ.shape[0] != occ.shape[1]:
-                raise ValueError(f"{where}: {e['map']} is {occ.shape[0]} x {occ.shape[1]}; "
-                                 "the evaluation takes square maps")
-            cache[e["map"]] = occ
-        occ = cache[e["map"]]
+    pj, scens = root / "problems.json", sorted(root.glob("*.scen"))
+    if pj.is_file() and scens:
+        raise ValueError(f"{root}: holds problems.json and .scen files; keep one of the two")
+    if not pj.is_file() and not scens:
+        raise FileNotFoundError(f"{root}: no problems.json (a list of {{\"map\", \"start\", "
+                                "\"goal\"}} entries) and no MovingAI .scen files")
+    if not (isinstance(per_map, int) and per_map >= 1):
+        raise ValueError(f"per_map={per_map!r}: must be a positive int")
+    bad: list[str] = []
+
+    def refuse(msg: str):
+        if not skip_bad:
+            raise ValueError(msg)
+        bad.append(msg)
+
+    cache: dict[Path, np.ndarray | str] = {}
+
+    def load(path: Path, where: str):
+        if path not in cache:
+            try:
+                cache[path] = mapio.load_map(path)
+            except (OSError, ValueError) as e:
+                cache[path] = f"{where}: {e}"
+        return cache[path]
+
+    # rows: (where, map as named, its path, start, goal, optimum or nan, octile bound or nan)
+    rows = []
+    if pj.is_file():
         try:
-            st, gl = problems.make_problem(occ, e["start"], e["goal"])
+            entries = json.loads(pj.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{pj}: not JSON ({e})") from None
+        if not isinstance(entries, list) or not entries:
+            raise ValueError(f"{pj}: must be a non-empty list of problems")
+        for i, e in enumerate(entries):
+            where = f"{pj} entry {i}"
+            if not isinstance(e, dict) or not {"map", "start", "goal"} <= set(e):
+                refuse(f"{where}: needs \"map\", \"start\" and \"goal\", got {e!r}")
+                continue
+            opt = e.get("optimal_cost")
+            if opt is not None and not (isinstance(opt, int | float) and opt > 0):
+                refuse(f"{where}: optimal_cost must be a positive number, got {opt!r}")
+                continue
+            rows.append((where, e["map"], root / e["map"], e["start"], e["goal"],
+                         np.nan if opt is None else float(opt), np.nan))
+    for f in scens:
+        try:
+            scs = mapio.load_scenarios(f)
+        except mapio.ScenarioFormatError as e:
+            refuse(str(e))
+            continue
+        by_map: dict[str, list] = {}
+        for sc in scs:
+            by_map.setdefault(sc.map, []).append(sc)
+        for name, group in by_map.items():
+            group = sorted(group, key=lambda sc: (sc.bucket, sc.line))
+            pick = np.unique(np.round(np.linspace(0, len(group) - 1, min(per_map, len(group)))))
+            path = root / name
+            if not path.is_file():
+                path = root / Path(name).name
+            for sc in (group[int(k)] for k in pick):
+                where = f"{f}:{sc.line}"
+                occ = load(path, where)
+                if not isinstance(occ, str):
+                    try:
+                        mapio.check_scenario(occ, sc, f)
+                    except mapio.ScenarioFormatError as e:
+                        refuse(str(e))
+                        continue
+                rows.append((where, name, path, list(sc.start), list(sc.goal), np.nan,
+                             sc.octile_length))
+    problems_ = []
+    for where, name, path, st, gl, opt, octile in rows:
+        occ = load(path, where)
+        if isinstance(occ, str):
+            refuse(occ if occ.startswith(where) else f"{where} ({name}): {occ}")
+            continue
+        try:
+            s_xy, g_xy = problems.make_problem(occ, st, gl)
         except ValueError as err:
-            raise ValueError(f"{where} ({e['map']}): {err}") from None
-        opt = e.get("optimal_cost")
-        if opt is not None and not (isinstance(opt, int | float) and opt > 0):
-            raise ValueError(f"{where}: optimal_cost must be a positive number, got {opt!r}")
-        rows.append((i, occ, st, gl, np.nan if opt is None else float(opt)))
+            refuse(f"{where} ({name}): {err}")
+            continue
+        problems_.append((where, occ, s_xy, g_xy, opt, octile))
+    if bad:
+        warnings.warn(f"{len(bad)} bad entries left out (skip_bad): " + "; ".join(bad),
+                      stacklevel=2)
+    if not problems_:
+        raise ValueError(f"{root}: no problem to evaluate")
     out = {}
-    sizes = sorted({r[1].shape for r in rows})
-    for shape in sizes:
-        sel = [r for r in rows if r[1].shape == shape]
+    shapes = sorted({r[1].shape for r in problems_})
+    for shape in shapes:
+        sel = [r for r in problems_ if r[1].shape == shape]
         occ = np.stack([r[1] for r in sel])
         st, gl = np.stack([r[2] for r in sel]), np.stack([r[3] for r in sel])
-        opt = np.array([r[4] for r in sel])
+        opt, octile = np.array([r[4] for r in sel]), np.array([r[5] for r in sel])
         missing = np.isnan(opt)
         if missing.any():
             opt[missing] = evaluate.optimal_costs(occ[missing], st[missing], gl[missing])
         if not np.isfinite(opt).all():
-            bad = sel[int(np.flatnonzero(~np.isfinite(opt))[0])][0]
-            raise ValueError(f"{pj} entry {bad}: the goal cannot be reached from the start")
+            k = int(np.flatnonzero(~np.isfinite(opt))[0])
+            raise ValueError(f"{sel[k][0]}: the goal cannot be reached from the start")
+        over = opt > octile * (1 + 1e-6) + 1e-6  # nan octile (problems.json): never
+        if over.any():
+            k = int(np.flatnonzero(over)[0])
+            raise ValueError(f"{sel[k][0]}: the exact optimum {opt[k]:.4f} is longer than the "
+                             f"file's octile length {octile[k]:.4f}, which bounds it: the map "
+                             "or the scenario is misread")
         mask, _ = ground_truth.corridor(occ, st, gl, ground_truth.GroundTruthConfig(
             method="corridor", eps=eps))
         oracle = ground_truth.to_model_res(mask, model_size)
-        name = root.name if len(sizes) == 1 else f"{root.name} {shape[0]}x{shape[1]}"
+        name = root.name if len(shapes) == 1 else f"{root.name} {shape[0]}x{shape[1]}"
+        src = pj if pj.is_file() else f"{len(scens)} .scen files in {root}"
         out[name] = ProblemSet(occ=occ, start=st, goal=gl, oracle=oracle, opt_cost=opt,
-                               group=root.name, source=f"{pj} (oracle corridor {eps})")
+                               group=root.name, source=f"{src} (oracle corridor {eps})")
     return out
 
 

@@ -270,9 +270,8 @@ def evaluate_problems(state: train.TrainState, problems: ProblemSet, key, *,
     start, goal = np.asarray(problems.start), np.asarray(problems.goal)
     oracle = problems.oracle
     s = state.config.size
-    scale = s / occ.shape[-1]
     occ_m = infer.model_maps(occ, s)
-    st, gl = start * scale, goal * scale
+    st, gl = (infer.model_points(p, occ.shape[1:], s) for p in (start, goal))
     k_pred, k_plan = jax.random.split(key)
     h_T, infer_s, infer1_s = _predict_timed(state, occ_m, st, gl, k_pred, disk_radius)
     h = h_T[-1]

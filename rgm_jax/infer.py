@@ -22,6 +22,13 @@ def model_maps(occ_BxHxW, size: int) -> np.ndarray:
     return occ if occ.shape[1:] == (size, size) else ground_truth.to_model_res(occ, size) > 0.5
 
 
+def model_points(p_Bx2, shape_HW: tuple[int, int], size: int) -> np.ndarray:
+    """Points ``(x, y)`` on a map of ``shape_HW`` in the cells of the model's ``size x size``
+    input, which the map is resampled to (stretched, where it is not square)."""
+    H, W = shape_HW
+    return np.asarray(p_Bx2, np.float64) * np.array([size / W, size / H])
+
+
 def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
     """Start and goal as disks of ``radius`` cells: float32 ``[B, size, size, 2]``."""
     c = np.arange(size, dtype=np.float32) + 0.5  # cell centres
@@ -65,10 +72,9 @@ def heuristic_for(state: TrainState, occ_HxW, start_2, goal_2, key: jax.Array | 
     s_xy, g_xy = problems.make_problem(occ, start_2, goal_2)
     H, W = occ.shape
     size = state.config.size
-    scale = np.array([size / W, size / H])
     key = jax.random.key(0) if key is None else key
-    h = predict(state, model_maps(occ[None], size), (s_xy * scale)[None], (g_xy * scale)[None],
-                key, disk_radius=disk_radius)[-1, 0]
+    h = predict(state, model_maps(occ[None], size), model_points(s_xy[None], (H, W), size),
+                model_points(g_xy[None], (H, W), size), key, disk_radius=disk_radius)[-1, 0]
     if (H, W) != (size, size):
         h = np.asarray(jax.image.resize(h, (H, W), "linear"))
     return np.clip(h, 0.0, 1.0).astype(np.float32)

@@ -220,8 +220,9 @@ def load_scenarios(path) -> list[Scenario]:
         try:
             bucket, nums, length = int(f[0]), [int(x) for x in ints], float(f[-1])
         except ValueError:
-            raise ScenarioFormatError(f"{where}: bucket, sizes and coordinates must be "
-                                      f"integers and the length a number: {text.strip()!r}") from None
+            raise ScenarioFormatError(
+                f"{where}: bucket, sizes and coordinates must be integers and the length a "
+                f"number: {text.strip()!r}") from None
         w, h = (nums[0], nums[1]) if version == 1 else (None, None)
         sx, sy, gx, gy = nums[-4:]
         if w is not None and (w < 1 or h < 1):

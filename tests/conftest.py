@@ -149,10 +149,10 @@ class Background:
     callable, a mark decorates it) and gets what ``job(ctx)`` returned, or what it raised,
     from ``background.result(job)``. ``ctx`` has ``tmp`` (a fresh directory), ``popen``
     (``subprocess.Popen`` whose process, and what it starts, is killed if the session ends
-    first), ``kill_when``, ``run_blocks``, ``run_documents`` and ``fake_dataset``. A job only starts and watches
-    subprocesses: JAX work in this process would land in the middle of another test (and in
-    what the tests that count compilations count). Under pytest-xdist, or for a test not
-    collected at the start, the job starts when its test asks for it."""
+    first), ``kill_when``, ``run_blocks``, ``run_documents`` and ``fake_dataset``. A job only
+    starts and watches subprocesses: JAX work in this process would land in the middle of
+    another test (and in what the tests that count compilations count). Under pytest-xdist,
+    or for a test not collected at the start, the job starts when its test asks for it."""
 
     def __init__(self):
         self._pool = None
@@ -334,7 +334,7 @@ def pytest_runtest_protocol(item, nextitem):
 def pytest_terminal_summary(terminalreporter):
     if TESTS and (out := os.environ.get("RGM_JAX_TEST_TIMES")):  # every test's row, as JSON
         Path(out).write_text(json.dumps(
-            [dict(zip(("test", "wall_s", "compile_s", "programs"), r)) for r in TESTS],
+            [dict(zip(("test", "wall_s", "compile_s", "programs"), r, strict=True)) for r in TESTS],
             indent=0))
     if FILES:
         rows = sorted(FILES.items(), key=lambda kv: -kv[1][1])

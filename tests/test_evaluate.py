@@ -1,6 +1,7 @@
 """Heuristic metrics by hand, the speedup statistic, and planning runs with an oracle."""
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -258,3 +259,110 @@ def test_timed_leaves_compilation_out():
     assert run1 + comp1 == pytest.approx(wall1, rel=0.05, abs=2e-3)
     assert run1 < comp1 / 2, (run1, comp1)  # a 96 x 96 matmul runs in far less than it compiles
     assert 0 <= run2 < comp1 / 2
+
+
+def _octile(occ, a, b):
+    """The MovingAI optimal length between cells ``a`` and ``b`` (x, y): 8-connected moves,
+    a diagonal only where both cells beside it are free (no corner cutting); Dijkstra."""
+    import heapq
+
+    H, W = occ.shape
+    dist = {a: 0.0}
+    heap = [(0.0, a)]
+    while heap:
+        d, (x, y) = heapq.heappop(heap)
+        if (x, y) == b:
+            return d
+        if d > dist[(x, y)]:
+            continue
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                nx, ny = x + dx, y + dy
+                if (dx, dy) == (0, 0) or not (0 <= nx < W and 0 <= ny < H) or occ[ny, nx]:
+                    continue
+                if dx and dy and (occ[y, nx] or occ[ny, x]):
+                    continue
+                nd = d + (2 ** 0.5 if dx and dy else 1.0)
+                if nd < dist.get((nx, ny), np.inf):
+                    dist[(nx, ny)] = nd
+                    heapq.heappush(heap, (nd, (nx, ny)))
+    return np.inf
+
+
+def _scen_folder(root, rows, maps):
+    """``maps``: {file (under root): occ}; ``rows``: (bucket, map as named, start cell, goal
+    cell) written as one version 1 .scen file with true octile lengths."""
+    from rgm_jax import mapio
+
+    for f, occ in maps.items():
+        (root / f).parent.mkdir(parents=True, exist_ok=True)
+        mapio.save_map(root / f, occ)
+    lines = ["version 1"]
+    for bucket, name, a, b in rows:
+        occ = maps[next(f for f in maps if Path(f).name == Path(name).name)]
+        H, W = occ.shape
+        lines.append("\t".join(map(str, (bucket, name, W, H, *a, *b,
+                                          f"{_octile(occ, a, b):.8f}"))))
+    (root / "set.scen").write_text("\n".join(lines) + "\n")
+
+
+def test_folder_sets_read_movingai_scenarios_of_any_shape(tmp_path):
+    from rgm_jax import eval_suite
+
+    room = np.zeros((24, 40), bool)  # not square: 24 rows, 40 columns
+    room[4:24, 19:21] = True  # a wall open at the top
+    small = np.zeros((16, 16), bool)
+    small[8, 2:14] = True
+    # room: ten scenarios in five buckets, named with a folder; small: named elsewhere, found
+    # by its file name
+    rows = [(k // 2, "maps/room.map", (2 + k, 20), (35, 3 + k)) for k in range(10)]
+    rows += [(0, "other/small.map", (3, 3), (3, 12))]
+    root = tmp_path / "bench"
+    _scen_folder(root, rows, {"maps/room.map": room, "small.map": small})
+    sets = eval_suite.folder_sets(root, 32, per_map=4)
+    assert set(sets) == {"bench 16x16", "bench 24x40"}
+    r = sets["bench 24x40"]
+    assert r.occ.shape == (4, 24, 40) and r.oracle.shape == (4, 32, 32) and r.group == "bench"
+    # four spread over the buckets: scenarios 0, 3, 6, 9 of the ten, sorted by bucket
+    np.testing.assert_array_equal(r.start, [[2.5 + k, 20.5] for k in (0, 3, 6, 9)])
+    np.testing.assert_array_equal(r.goal, [[35.5, 3.5 + k] for k in (0, 3, 6, 9)])
+    want = [geometry.optimal_cost(room, s, g)[0] for s, g in zip(r.start, r.goal, strict=True)]
+    np.testing.assert_allclose(r.opt_cost, want, rtol=1e-9)
+    assert sets["bench 16x16"].occ.shape == (1, 16, 16)
+    # a wrong octile length in the file: the optimum is longer than its bound, the line named
+    text = (root / "set.scen").read_text().splitlines()
+    f = text[1].split("\t")
+    (root / "set.scen").write_text("\n".join([text[0], "\t".join(f[:-1] + ["5.0"])]) + "\n")
+    with pytest.raises(ValueError, match=r"set.scen:2: the exact optimum .* octile length 5"):
+        eval_suite.folder_sets(root, 32)
+
+
+def test_folder_sets_name_bad_scenarios_and_skip_them_when_asked(tmp_path):
+    from rgm_jax import eval_suite
+
+    room = np.zeros((12, 20), bool)
+    room[5, :] = True
+    room[5, 18] = False
+    rows = [(0, "room.map", (1, 1), (1, 10)), (0, "room.map", (3, 5), (1, 10)),
+            (1, "gone.map", (1, 1), (2, 2))]
+    root = tmp_path / "b"
+    _scen_folder(root, rows[:2], {"room.map": room})
+    with pytest.raises(ValueError, match=r"set.scen:3: start cell \(3, 5\) is blocked"):
+        eval_suite.folder_sets(root, 32)
+    text = (root / "set.scen").read_text()
+    (root / "set.scen").write_text(text + "1\tgone.map\t20\t12\t1\t1\t2\t2\t1.41421356\n")
+    with pytest.warns(UserWarning, match=r"2 bad entries.*set.scen:3.*set.scen:4.*gone.map"):
+        sets = eval_suite.folder_sets(root, 32, skip_bad=True)
+    assert sets["b"].occ.shape == (1, 12, 20)
+    (root / "problems.json").write_text("[]")
+    with pytest.raises(ValueError, match="problems.json and .scen files"):
+        eval_suite.folder_sets(root, 32)
+
+
+def test_model_points_scale_each_axis_of_a_map_of_any_shape():
+    from rgm_jax import infer
+
+    p = np.array([[40.0, 24.0], [20.0, 12.0], [10.0, 18.0]])  # on a 24-row, 40-column map
+    np.testing.assert_allclose(infer.model_points(p, (24, 40), 32),
+                               [[32.0, 32.0], [16.0, 16.0], [8.0, 24.0]])
+    np.testing.assert_array_equal(infer.model_points(p, (32, 32), 32), p)

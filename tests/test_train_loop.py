@@ -159,8 +159,10 @@ def test_eval_cli_on_a_trained_checkpoint(dataset, full_run, tmp_path):
 
 @pytest.mark.slow
 def test_eval_on_any_folder_of_maps(full_run, tmp_path):
-    """``rgm-jax eval --maps DIR``: map files of two sizes and problems.json, one group named
-    after the folder, the optimum computed where it is not given; bad entries named."""
+    """``rgm-jax eval --maps DIR``: map files of two shapes (one not square) and problems.json,
+    one group named after the folder, the optimum computed where it is not given; bad entries
+    named; and the same maps as MovingAI .map files with a .scen file (the same programs: the
+    same shapes and batches)."""
     from rgm_jax import mapio
 
     d = tmp_path / "my maps"
@@ -168,12 +170,12 @@ def test_eval_on_any_folder_of_maps(full_run, tmp_path):
     wall = np.zeros((32, 32), bool)
     wall[4:28, 15:17] = True
     np.save(d / "wall.npy", wall)
-    big = np.zeros((48, 48), bool)
-    big[10:38, 20:24] = True
+    big = np.zeros((24, 40), bool)  # 24 rows, 40 columns
+    big[4:20, 18:22] = True
     mapio.save_png(d / "big.png", big)
     probs = [dict(map="wall.npy", start=[4.5, 16.5], goal=[27.5, 16.5]),
              dict(map="wall.npy", start=[2.5, 2.5], goal=[29.5, 29.5], optimal_cost=38.184),
-             dict(map="big.png", start=[5.5, 24.5], goal=[42.5, 24.5])]
+             dict(map="big.png", start=[5.5, 12.5], goal=[34.5, 12.5])]
     (d / "problems.json").write_text(json.dumps(probs))
     out = tmp_path / "eval"
     assert main(["eval", "--run", str(full_run[0]), "--maps", str(d), "--out", str(out),
@@ -181,7 +183,7 @@ def test_eval_on_any_folder_of_maps(full_run, tmp_path):
                  "--no-progress"]) == 0
     summ = json.loads((out / "eval.json").read_text())
     assert set(summ["groups"]) == {"my maps"}
-    assert set(summ["families"]) == {"my maps 32x32", "my maps 48x48"}
+    assert set(summ["families"]) == {"my maps 32x32", "my maps 24x40"}
     g = summ["groups"]["my maps"]
     assert g["problems"] == 3 and g["maps"] == 2 and g["runs"] == 2 * 3
     for k in ("first_solution_speedup", "near_optimal_speedup", "informed_near_optimal_speedup"):
@@ -192,6 +194,24 @@ def test_eval_on_any_folder_of_maps(full_run, tmp_path):
     (d / "problems.json").write_text(json.dumps(bad))
     assert main(["eval", "--run", str(full_run[0]), "--maps", str(d), "--out", str(out),
                  "--no-progress"]) == 2
+    # MovingAI: .map files and a .scen file (cells; the lengths bound the optimum from above,
+    # as octile lengths do)
+    m = tmp_path / "movingai"
+    m.mkdir()
+    mapio.save_map(m / "wall.map", wall)
+    mapio.save_map(m / "big.map", big)
+    scen = [(0, "wall.map", 32, 32, 4, 16, 27, 16, 40.0),
+            (1, "wall.map", 32, 32, 2, 2, 29, 29, 45.0),  # left out by --per-map 2
+            (2, "wall.map", 32, 32, 29, 29, 2, 2, 45.0),
+            (0, "big.map", 40, 24, 5, 12, 34, 12, 40.0)]
+    (m / "bench.scen").write_text("version 1\n" + "".join(
+        "\t".join(map(str, r)) + "\n" for r in scen))
+    assert main(["eval", "--run", str(full_run[0]), "--maps", str(m), "--per-map", "2",
+                 "--out", str(tmp_path / "eval_scen"), "--seeds", "2", "--iterations", "300",
+                 "--ompl-problems", "0", "--no-progress"]) == 0
+    summ = json.loads((tmp_path / "eval_scen" / "eval.json").read_text())
+    assert set(summ["families"]) == {"movingai 32x32", "movingai 24x40"}
+    assert summ["groups"]["movingai"]["problems"] == 3
 
 
 @pytest.mark.slow
