@@ -7,6 +7,8 @@ run per seed answers every smaller budget: a run's iteration to 5 % is known, so
 at budget b is ``hit <= b``.
 
     python experiments/budget.py --data data/small_v2_corridor   # results/budget.{json,md}
+    python experiments/budget.py --data data/paper_corridor --step 9.42 --goal-radius 4.71 \
+        --iterations 20000 --budgets 4000,8000,12000,16000,20000 --name budget_201
 """
 
 from __future__ import annotations
@@ -36,10 +38,15 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--iterations", type=int, default=10_000)
     ap.add_argument("--budgets", default="2000,4000,6000,8000,10000")
+    ap.add_argument("--step", type=float, default=evaluate.EvalConfig.step,
+                    help="the planner's step in cells (scale it with the map: 3 at 64)")
+    ap.add_argument("--goal-radius", type=float, default=evaluate.EvalConfig.goal_radius)
     ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--name", default="budget", help="writes OUT/NAME.{json,md}")
     a = ap.parse_args(argv)
     budgets = [int(b) for b in a.budgets.split(",")]
-    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0)
+    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0,
+                              step=a.step, goal_radius=a.goal_radius)
     sets = eval_suite.dataset_sets(a.data, a.per_family, split="val")
     rows, t0 = {}, time.perf_counter()
     for i, (fam, s) in enumerate(sets.items()):
@@ -54,20 +61,22 @@ def main(argv=None) -> None:
         print(fam, rows[fam]["near_optimal"], f"{time.perf_counter() - t0:.0f} s", flush=True)
     res = dict(date=datetime.date.today().isoformat(), split="val", data=str(a.data),
                seeds=a.seeds, iterations=a.iterations, budgets=budgets, families=rows,
+               step=a.step, goal_radius=a.goal_radius,
                wall_s=time.perf_counter() - t0, machine=machine.describe())
-    write_json_atomic(a.out / "budget.json", res)
+    write_json_atomic(a.out / f"{a.name}.json", res)
     md = ["# RRT*'s success against the budget (validation split)", "",
           f"{a.seeds} seeds on each of `--per-family` {a.per_family} validation problems a "
           f"family (spread over its maps), one run of {a.iterations} iterations each; success "
           "at budget b = share of runs whose first path (or cost within 5 % of the exact "
-          "optimum) came by iteration b.", "",
+          f"optimum) came by iteration b. Step {a.step:g} cells, goal radius "
+          f"{a.goal_radius:g}.", "",
           "| family | maps | problems | runs | " + " | ".join(
               f"first / 5 % at {b}" for b in budgets) + " |",
           "| --- | --- | --- | --- | " + " | ".join("---" for _ in budgets) + " |"]
     for fam, r in rows.items():
         md.append(f"| {fam} | {r['maps']} | {r['problems']} | {r['runs']} | " + " | ".join(
             f"{r['first'][str(b)]:.2f} / {r['near_optimal'][str(b)]:.2f}" for b in budgets) + " |")
-    write_text_atomic(a.out / "budget.md", "\n".join(md) + "\n")
+    write_text_atomic(a.out / f"{a.name}.md", "\n".join(md) + "\n")
     print("\n".join(md))
 
 

@@ -43,6 +43,9 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=evaluate.EvalConfig.iterations)
     ap.add_argument("--heuristic-prob", type=float, default=evaluate.EvalConfig.heuristic_prob)
     ap.add_argument("--out", default="experiments/results")
+    ap.add_argument("--step", type=float, default=evaluate.EvalConfig.step,
+                    help="the planner's step in cells (scale it with the map: 9.42 at 201)")
+    ap.add_argument("--goal-radius", type=float, default=evaluate.EvalConfig.goal_radius)
     ap.add_argument("--name", default="choose_run")
     a = ap.parse_args()
 
@@ -56,7 +59,8 @@ def main() -> None:
                  for g in ("seen", "unseen")},
               "maze": fam == "maze"}
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0,
-                              heuristic_prob=a.heuristic_prob)
+                              heuristic_prob=a.heuristic_prob, step=a.step,
+                              goal_radius=a.goal_radius)
     key = jax.random.key(0)
     base = None
     rows = []
@@ -89,8 +93,8 @@ def main() -> None:
     best = max(range(len(rows)), key=lambda k: rows[k]["near_optimal"]["all"]["median"] or 0)
     summ = to_json(dict(data=str(a.data), split=a.split, per_family=a.per_family,
                         problems={g: int(i.sum()) for g, i in groups.items()},
-                        seeds=a.seeds, iterations=a.iterations,
-                        heuristic_prob=a.heuristic_prob, rows=rows,
+                        seeds=a.seeds, iterations=a.iterations, step=a.step,
+                        goal_radius=a.goal_radius, heuristic_prob=a.heuristic_prob, rows=rows,
                         chosen=rows[best]["checkpoint"], machine=machine.one_line()))
     out = Path(a.out)
     write_json_atomic(out / f"{a.name}.json", summ)

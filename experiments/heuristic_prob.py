@@ -47,6 +47,9 @@ def main() -> None:
     ap.add_argument("--mode-probs", default="0.6,0.95",
                     help="the heuristic_prob values the other modes run at")
     ap.add_argument("--out", default="experiments/results")
+    ap.add_argument("--step", type=float, default=evaluate.EvalConfig.step,
+                    help="the planner's step in cells (scale it with the map: 9.42 at 201)")
+    ap.add_argument("--goal-radius", type=float, default=evaluate.EvalConfig.goal_radius)
     ap.add_argument("--name", default="heuristic_prob", help="writes results/NAME.{json,md}")
     a = ap.parse_args()
 
@@ -54,7 +57,8 @@ def main() -> None:
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split)
     cat = lambda k: np.concatenate([getattr(s, k) for s in sets.values()])  # noqa: E731
     occ, start, goal = cat("occ"), cat("start"), cat("goal")
-    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0)
+    cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, ompl_problems=0,
+                              step=a.step, goal_radius=a.goal_radius)
     key = jax.random.key(0)
     # The model's heuristic once (the sweep changes only the planner), and the optimum.
     res = evaluate.evaluate_problems(state, ProblemSet(occ=occ, start=start, goal=goal), key,
@@ -81,6 +85,7 @@ def main() -> None:
     summ = to_json(dict(problems=int(len(occ)), seeds=a.seeds, split=a.split, data=str(a.data),
                         checkpoint=str(a.checkpoint),
                         iterations=a.iterations, checkpoint_step=meta["step"],
+                        step=a.step, goal_radius=a.goal_radius,
                         rrt_star_within_5pct=float(np.isfinite(base.near_optimal).mean()),
                         sweep=rows))
     out = Path(a.out)

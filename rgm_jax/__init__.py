@@ -48,6 +48,7 @@ _EXPORTS = {
     "disk_radius": ("rgm_jax.checkpoint", "disk_radius"),
     # inference
     "heuristic_for": ("rgm_jax.infer", "heuristic_for"),
+    "model_maps": ("rgm_jax.infer", "model_maps"),
     "predict": ("rgm_jax.infer", "predict"),
     # maps and map files
     "FAMILIES": ("rgm_jax.maps", "FAMILIES"),
@@ -60,6 +61,7 @@ _EXPORTS = {
     "optimal_cost": ("rgm_jax.geometry", "optimal_cost"),
     "corridor": ("rgm_jax.geometry", "corridor"),
     "lattice_path": ("rgm_jax.geometry", "lattice_path"),
+    "coarse_occupancy": ("rgm_jax.geometry", "coarse_occupancy"),
     # datasets
     "DatasetConfig": ("rgm_jax.data", "DatasetConfig"),
     "DATA_PRESETS": ("rgm_jax.data", "PRESETS"),

@@ -281,10 +281,11 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
+    geom = {k: v for k, v in (("step", a.step), ("goal_radius", a.goal_radius)) if v is not None}
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
                               heuristic_prob=a.heuristic_prob, heuristic_mode=a.heuristic_mode,
                               ompl_problems=a.ompl_problems,
-                              stop_at_target=None if a.full_runs else 1.05)
+                              stop_at_target=None if a.full_runs else 1.05, **geom)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
         gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
@@ -429,6 +430,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", type=int, default=8)
     ev.add_argument("--iterations", type=int, default=6000,
                     help="planning budget (chosen on validation: experiments/budget.py)")
+    ev.add_argument("--step", type=float,
+                    help="the planner's step in cells (default: EvalConfig's, for 64 x 64 "
+                         "maps; scale it with the map, 9.42 at 201)")
+    ev.add_argument("--goal-radius", type=float,
+                    help="nodes this close try to join the goal (default: EvalConfig's)")
     ev.add_argument("--heuristic-prob", type=float, default=0.45,
                     help="HRRT*'s probability of a heuristic sample (chosen on validation)")
     ev.add_argument("--heuristic-mode", default="proportional",

@@ -22,7 +22,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import tempfile
 import zlib
 from pathlib import Path
 
@@ -32,7 +31,7 @@ import numpy as np
 from rgm_jax import ground_truth, maps, problems
 from rgm_jax.ground_truth import GroundTruthConfig
 from rgm_jax.infer import model_maps, state_images
-from rgm_jax.io_utils import sha256, write_json_atomic
+from rgm_jax.io_utils import sha256, write_json_atomic, write_npz_atomic
 from rgm_jax.problems import ProblemConfig
 
 FORMAT_VERSION = 1
@@ -97,10 +96,11 @@ PRESETS = {
     # split of 32 maps and a test split of 64 maps of every family, 4 problems each.
     "small": DatasetConfig("small", _parts((500, 500, 500), (7, 7, 7), 64, 4,
                                            val_maps=32, val_pairs=4)),
-    # The paper's training set: 200 / 83 / 112 maps with 20 / 50 / 20 pairs, planned at 201.
+    # The paper's training set: 200 / 83 / 112 maps with 20 / 50 / 20 pairs, planned at 201;
+    # validation and test splits of 32 maps of every family, 4 problems each, as ``small``'s.
     "paper": DatasetConfig(
         "paper",
-        _parts((200, 83, 112), (20, 50, 20), 20, 10),
+        _parts((200, 83, 112), (20, 50, 20), 32, 4, val_maps=32, val_pairs=4),
         plan_res=201,
         gt=GroundTruthConfig(iterations=30000, downsample="max"),
     ),
@@ -147,6 +147,20 @@ def layout_attempts(cfg: DatasetConfig, max_attempts: int = 100) -> dict[tuple[s
                                      f"for {cfg.name!r}")
                 seen.add(h)
                 att.append(a)
+    return out
+
+
+def layout_hashes(cfg: DatasetConfig, split: str, res: int | None = None,
+                  attempts: dict | None = None) -> dict[str, set[str]]:
+    """family -> the layout hashes of ``split``'s maps rasterised at ``res`` (default: the
+    planning resolution), to check two datasets' splits share no layout at either grid."""
+    attempts = layout_attempts(cfg) if attempts is None else attempts
+    out = {}
+    for part in (p for p in cfg.parts if p.split == split):
+        out[part.family] = {
+            layout_hash(maps.rasterise(_map(cfg, part, m, attempts[split, part.family][m])[0],
+                                       res or cfg.plan_res))
+            for m in range(part.maps)}
     return out
 
 
@@ -213,23 +227,6 @@ def build_shard(cfg: DatasetConfig, part: SplitSpec, idx: range, attempts=None
     return arrays, report
 
 
-def _write_npz_atomic(path: Path, arrays: dict) -> str:
-    """Write to a temporary name, fsync, rename; return the sha256 of the bytes written."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        digest = sha256(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp makes it private
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return digest
-
-
 # Config fields added after datasets were built with this format, and the value that
 # reproduces those builds: a manifest without one is the same config with it.
 _ADDED_FIELDS = {("gt", "downsample"): "area"}
@@ -275,7 +272,7 @@ def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> 
             shards.append(prev)
             continue
         arrays, report = build_shard(cfg, part, idx, attempts[part.split, part.family])
-        digest = _write_npz_atomic(out / f, arrays)
+        digest = write_npz_atomic(out / f, arrays)
         shards.append(
             dict(
                 file=f,

@@ -1,7 +1,7 @@
 """Inference: from a map, a start and a goal to a trained model's heuristic.
 
-The model's input encoding lives here (``model_maps``: a map area-resampled to the model's
-size; ``state_images``: start and goal as disks), as do its T outputs for a batch
+The model's input encoding lives here (``model_maps``: a map at the model's size, its walls
+and gaps kept; ``state_images``: start and goal as disks), as do its T outputs for a batch
 (``predict``, on ``train.generate_jit``) and the heuristic for one map of any size
 (``heuristic_for``). Training builds its batches with the same ``state_images``.
 """
@@ -11,15 +11,21 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from rgm_jax import ground_truth, problems
+from rgm_jax import geometry, ground_truth, problems
 from rgm_jax.train import TrainState, generate_jit
 
 
 def model_maps(occ_BxHxW, size: int) -> np.ndarray:
-    """Maps ``[B, H, W]`` (True = obstacle) at the model's ``size``: bool ``[B, size, size]``,
-    an obstacle where the area-resampled map is above one half."""
+    """Maps ``[B, H, W]`` (True = obstacle) at the model's ``size``: bool ``[B, size, size]``.
+    A finer map is coarsened with its walls and gaps kept (``geometry.coarse_occupancy``: a
+    one-cell wall at 201 stays a wall at 64, a one-cell gap stays open); a coarser one is
+    area-resampled, an obstacle where it is above one half."""
     occ = np.asarray(occ_BxHxW, bool)
-    return occ if occ.shape[1:] == (size, size) else ground_truth.to_model_res(occ, size) > 0.5
+    if occ.shape[1:] == (size, size):
+        return occ
+    if min(occ.shape[1:]) >= size:
+        return np.stack([geometry.coarse_occupancy(o, size)[0] for o in occ])
+    return ground_truth.to_model_res(occ, size) > 0.5
 
 
 def model_points(p_Bx2, shape_HW: tuple[int, int], size: int) -> np.ndarray:

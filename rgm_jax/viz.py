@@ -220,3 +220,51 @@ def save_iteration_boxes(path, panels: dict, budget: int) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def save_heuristic_grid(path, occ_BxHxW, start_Bx2, goal_Bx2, heuristics: dict, names) -> None:
+    """One column per problem, one row per heuristic (``heuristics[row] = [B, s, s]`` at any
+    resolution, drawn on the map's grid)."""
+    rows, B = list(heuristics), len(names)
+    fig, axes = plt.subplots(len(rows), B, figsize=(3 * B, 3 * len(rows)), squeeze=False)
+    for i, row in enumerate(rows):
+        for b, name in enumerate(names):
+            draw_plan(axes[i, b], occ_BxHxW[b], start_Bx2[b], goal_Bx2[b],
+                      heuristic_HxW=_to_map(heuristics[row][b], occ_BxHxW[b].shape),
+                      title=f"{name}: {row}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def save_measure_boxes(path, values: dict, names, measures: dict, budget: int) -> None:
+    """The paper's box plots: one row per problem, one column per measure, one box per method
+    (``values[method][measure] = [S, B]``; iterations at the budget are runs that never got
+    there, lengths are drawn as they are, a run with no path left out)."""
+    methods = list(values)
+    colors = plt.get_cmap("tab10")
+    fig, axes = plt.subplots(len(names), len(measures), squeeze=False,
+                             figsize=(2.6 * len(measures), 2.4 * len(names)))
+    for b, name in enumerate(names):
+        for j, (m, label) in enumerate(measures.items()):
+            ax = axes[b, j]
+            data = []
+            for meth in methods:
+                x = np.asarray(values[meth][m], np.float64)[:, b]
+                x = x[np.isfinite(x)]
+                data.append(x if len(x) else [np.nan])
+            bp = ax.boxplot(data, patch_artist=True, showfliers=False, widths=0.7)
+            for k, patch in enumerate(bp["boxes"]):
+                patch.set_facecolor(colors(k % 10))
+            if "iterations" in label:
+                ax.axhline(budget, color="k", lw=0.6, ls=":")
+            ax.set_xticks([])
+            ax.tick_params(labelsize=7)
+            ax.set_title(f"{name}: {label}", fontsize=8)
+    for k, meth in enumerate(methods):
+        axes[0, 0].plot([], [], color=colors(k % 10), lw=6, label=meth)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center",
+               ncol=min(4, len(methods)), fontsize=7)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -38,7 +38,7 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import data, train, train_loop
+from rgm_jax import data, io_utils, train, train_loop
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
@@ -79,7 +79,7 @@ def write_fake_dataset(root, cfg=data.PRESETS["tiny"], P=12):
         f = f"{split}-{fam}-0000.npz"
         shards.append(dict(file=f, split=split, family=fam, maps=[0, P], problems=P, kept=P,
                            dropped=0, dropped_quality=[],
-                           sha256=data._write_npz_atomic(root / f, arrays)))
+                           sha256=io_utils.write_npz_atomic(root / f, arrays)))
     data._write_manifest(root / "manifest.json", cfg, shards, complete=True)
     return root
 

@@ -301,3 +301,23 @@ def test_no_layout_appears_twice_across_the_splits():
     assert all(p.maps >= 32 for p in cfg.parts if p.split == "val")
     assert all(p.maps >= 64 for p in cfg.parts if p.split == "test")
     assert {p.family for p in cfg.parts if p.split == "val"} == set(maps_lib.FAMILIES)
+
+
+def test_paper_evaluation_maps_are_no_training_map():
+    """The 201 x 201 validation and test maps (``paper``, 32 of every family) share no layout
+    with any training map the shipped model (``small``) or a paper-trained one saw, compared
+    by layout hash at 201 and at the model's 64; nor do validation and test at 201."""
+    pc, sc = data.PRESETS["paper"], data.PRESETS["small"]
+    pa, sa = data.layout_attempts(pc), data.layout_attempts(sc)
+    assert all(p.maps >= 32 for p in pc.parts if p.split in ("val", "test"))
+    for res in (201, 64):
+        train = [data.layout_hashes(pc, "train", res, pa), data.layout_hashes(sc, "train", res, sa)]
+        held = {s: data.layout_hashes(pc, s, res, pa) for s in ("val", "test")}
+        for split, fams in held.items():
+            assert set(fams) == set(maps_lib.FAMILIES)
+            for fam, h in fams.items():
+                assert len(h) == 32, (split, fam)
+                for t in train:
+                    assert not h & t.get(fam, set()), (res, split, fam)
+        if res == 201:
+            assert all(not held["val"][f] & held["test"][f] for f in maps_lib.FAMILIES)

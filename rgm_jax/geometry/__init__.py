@@ -1,6 +1,7 @@
 """Grid geometry, in three parts: ``collision`` (the planner's jnp segment check, on its hot
 path), ``exact`` (the float64 checker it is tested against) and ``optima`` (distance fields,
-exact optimal paths, the lattice path, the near-optimal corridor).
+exact optimal paths, the lattice path, the near-optimal corridor), and ``resample`` (a map at a
+coarser grid, its walls and gaps kept).
 
 Conventions (docs/ARCHITECTURE.md): ``occ[H, W]`` is bool, True = obstacle. A point is
 ``(x, y)`` in cell units, x along columns, y along rows; cell ``(r, c)`` covers
@@ -23,9 +24,11 @@ from rgm_jax.geometry.collision import (
 )
 from rgm_jax.geometry.exact import convex_corners, segment_free_np, segments_free_np
 from rgm_jax.geometry.optima import corridor, distance_field, lattice_path, optimal_cost
+from rgm_jax.geometry.resample import coarse_occupancy
 
 __all__ = [
     "SEGMENT_TOL",
+    "coarse_occupancy",
     "convex_corners",
     "corridor",
     "distance_field",
