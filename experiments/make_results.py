@@ -63,6 +63,37 @@ SECTIONS = [
      "of HRRT* + informed (model batched) over the fastest method that learns nothing has its "
      "95 % interval above 1. It does not: 1.03 [0.92, 1.16] (the first sample: 1.33 [1.11, "
      "1.60]). The learned method is again the pick by mean, by a margin within the noise."),
+    ("The paper's experiment at 201 x 201: four problems, 120 runs",
+     "python experiments/paper_experiment.py --data data/paper_corridor --checkpoint "
+     "small=checkpoints/small --checkpoint paper=checkpoints/paper_small --iterations 10000",
+     "paper_scale/paper_experiment.md",
+     ["paper_scale/paper_experiment_box.png", "paper_scale/paper_experiment_maps.png"],
+     "The paper's own experiment at its own scale: planned at 201 x 201, the model shown the "
+     "map coarsened to 64 x 64 (walls and gaps kept), its output resized back; the four "
+     "problems chosen by the rule in the script's docstring before any run; every method on "
+     "the same 120 seeds, every run the whole budget (the length at the budget is known)."),
+    ("The whole 201 x 201 test split: the shipped model",
+     "rgm-jax eval --checkpoint checkpoints/small --data data/paper_corridor --split test "
+     "--per-family 64 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
+     "--heuristic-prob 0.45 --out experiments/results/paper_scale/eval_small",
+     "paper_scale/eval_small/eval.md", [],
+     "Every method of the 64 x 64 headline on 64 test problems of each family (half the "
+     "split: two on each of its 32 maps), the planner's geometry scaled by 201 / 64. The oracle row is the corridor after the 64 x 64 round trip; HRRT* "
+     "on the corridor computed at 201 is beside it."),
+    ("The budget at 201 x 201, on validation",
+     "python experiments/budget.py --data data/paper_corridor --step 9.42 --goal-radius 4.71 "
+     "--iterations 16000 --budgets 4000,6000,8000,10000,12000,16000 --per-family 16 --seeds 8 "
+     "--out experiments/results/paper_scale --name budget_201",
+     "paper_scale/budget_201.md", [],
+     "RRT*'s success against the budget at 201 x 201 (validation split): 10 000 iterations, "
+     "the evaluation's budget there, lets it reach 5 % in at least 93 % of its runs on every "
+     "family, mazes included."),
+    ("heuristic_prob for the shipped model at 201 x 201, on validation",
+     "python experiments/heuristic_prob.py --data data/paper_corridor --split val "
+     "--per-family 12 --seeds 4 --iterations 10000 --step 9.42 --goal-radius 4.71 --probs "
+     "0.3,0.45,0.6,0.8,0.95 --modes '' --out experiments/results/paper_scale --name "
+     "heuristic_prob_small_201", "paper_scale/heuristic_prob_small_201.md", [],
+     "The rule of the 64 x 64 choice, at 201: it picks 0.45 again."),
     ("The `small` v2 goals on the test split", "python experiments/goals_small.py",
      "goals_small.md", [],
      "The issue's goals beside the table above, read from its `eval.json` (nothing rerun)."),

@@ -491,6 +491,14 @@ def markdown(summ) -> str:
                     lines.append(f"| {n} | {METHOD_LABELS.get(r['best_classical'])} | "
                                  f"{METHOD_LABELS.get(m, m)} | {fmt_speedup(v)} | "
                                  f"{fmt_ratio_of_means(v)} |")
+            # the model's own label, computed on the spot, where it is not the fastest
+            corr = "hrrt_star_corridor"
+            for n, r in vs.items():
+                if r["best_classical"] != corr and corr in (r.get("learned_vs_classical") or {}):
+                    for m, v in r["learned_vs_classical"][corr].items():
+                        lines.append(f"| {n} | {METHOD_LABELS.get(corr)} (not the fastest) | "
+                                     f"{METHOD_LABELS.get(m, m)} | {fmt_speedup(v)} | "
+                                     f"{fmt_ratio_of_means(v)} |")
         lines.append("")
     checks = {n: r["ompl_check"] for n, r in summ["groups"].items() if "ompl_check" in r}
     if checks:

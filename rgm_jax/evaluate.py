@@ -476,7 +476,8 @@ def wall_time(res: SetResult, key: jax.Array, cfg: EvalConfig = EvalConfig()) ->
     - ``best_classical``: the method of ``CLASSICAL`` that ``fastest`` picks on these
       problems, and ``learned_vs_best_classical``: its time over each learned row's (paired,
       as every speedup: > 1, the learned method is sooner). Picking the best on the same
-      problems favours the classical side a little.
+      problems favours the classical side a little. ``learned_vs_classical``: the same
+      against every method in ``CLASSICAL`` (``[classical][learned row]``).
 
     The model's methods are left out without the model's time."""
     if "rrt_star" not in res.runs:
@@ -511,7 +512,9 @@ def wall_time(res: SetResult, key: jax.Array, cfg: EvalConfig = EvalConfig()) ->
             < np.min([per(m) for m in CLASSICAL], axis=0)))
         best = fastest(rows, CLASSICAL)
         out["best_classical"] = best
-        out["learned_vs_best_classical"] = {m: tsp(near[best], near[m]) for m in learned}
+        out["learned_vs_classical"] = {c: {m: tsp(near[c], near[m]) for m in learned}
+                                       for c in CLASSICAL}
+        out["learned_vs_best_classical"] = out["learned_vs_classical"][best]
     return out
 
 

@@ -320,6 +320,8 @@ class SetSummary:
     # over each learned row's (> 1: the learned method is sooner)
     best_classical: str | None = None
     learned_vs_best_classical: dict[str, Speedup] | None = None
+    # every method that learns nothing against each learned row, the same way
+    learned_vs_classical: dict[str, dict[str, Speedup]] | None = None
     lattice_cost_ratio: Estimate | None = None  # the lattice path's length / the optimum
     group: str | None = None
     source: str | None = None  # ProblemSet.source, for a family

@@ -256,8 +256,8 @@ def save_measure_boxes(path, values: dict, names, measures: dict, budget: int) -
             bp = ax.boxplot(data, patch_artist=True, showfliers=False, widths=0.7)
             for k, patch in enumerate(bp["boxes"]):
                 patch.set_facecolor(colors(k % 10))
-            if "iterations" in label:
-                ax.axhline(budget, color="k", lw=0.6, ls=":")
+            if "iterations" in label and any(np.max(x, initial=0) >= budget for x in data):
+                ax.axhline(budget, color="k", lw=0.6, ls=":")  # censored runs sit on it
             ax.set_xticks([])
             ax.tick_params(labelsize=7)
             ax.set_title(f"{name}: {label}", fontsize=8)

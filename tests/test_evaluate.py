@@ -308,6 +308,10 @@ def test_wall_time_counts_each_heuristic_and_censors_at_the_budget():
     vs = got["learned_vs_best_classical"]
     assert set(vs) == {"hrrt_star", "hrrt_star/batched"}
     assert vs["hrrt_star"].ratio_of_means == pytest.approx(per[best].mean() / ns.mean())
+    every = got["learned_vs_classical"]
+    assert set(every) == set(evaluate.CLASSICAL) and every[best] == vs
+    assert every["lattice_path"]["hrrt_star"].ratio_of_means == pytest.approx(
+        per["lattice_path"].mean() / ns.mean())
     # iterations: the ratio of means of restricted means beside the median of ratios
     it = evaluate.speedup(r.runs["rrt_star"].near_optimal, r.runs["hrrt_star"].near_optimal,
                           jax.random.key(0), T)
