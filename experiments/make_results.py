@@ -74,12 +74,29 @@ SECTIONS = [
      "the same 120 seeds, every run the whole budget (the length at the budget is known)."),
     ("The whole 201 x 201 test split: the shipped model",
      "rgm-jax eval --checkpoint checkpoints/small --data data/paper_corridor --split test "
-     "--per-family 64 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
+     "--per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
      "--heuristic-prob 0.45 --out experiments/results/paper_scale/eval_small",
      "paper_scale/eval_small/eval.md", [],
-     "Every method of the 64 x 64 headline on 64 test problems of each family (half the "
-     "split: two on each of its 32 maps), the planner's geometry scaled by 201 / 64. The oracle row is the corridor after the 64 x 64 round trip; HRRT* "
+     "Every method of the 64 x 64 headline on the whole test split (128 problems of each "
+     "family, four on each of its 32 maps), the planner's geometry scaled by 201 / 64. The oracle row is the corridor after the 64 x 64 round trip; HRRT* "
      "on the corridor computed at 201 is beside it."),
+    ("The whole 201 x 201 test split: `small` trained on the paper's training set",
+     "rgm-jax eval --checkpoint checkpoints/paper_small --data data/paper_corridor --split "
+     "test --per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
+     "--heuristic-prob 0.45 --out experiments/results/paper_scale/eval_paper_small",
+     "paper_scale/eval_paper_small/eval.md", [],
+     "The same problems, seeds and settings as the table above, with the model trained on "
+     "the `paper` preset's 10 390 problems at 201 x 201 (`checkpoints/paper_small/README.md`)."),
+    ("Choosing the paper-data model's step at 201 x 201, on validation",
+     "python experiments/choose_run.py --data data/paper_corridor --split val --per-family 16 "
+     "--seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 --heuristic-prob 0.45 "
+     "--checkpoint runs/paper_small_x600 --checkpoint runs/paper_small_x1200 --checkpoint "
+     "runs/paper_small_x1800 --checkpoint checkpoints/small --out "
+     "experiments/results/paper_scale --name choose_paper_201",
+     "paper_scale/choose_paper_201.md", [],
+     "The run's steps 600, 1200 and 1800 (each exported with recomputed statistics), the "
+     "shipped model as a reference row: the rule picks among the run's steps (1800); the "
+     "script's `chosen` names the best row overall, which is the shipped model."),
     ("The budget at 201 x 201, on validation",
      "python experiments/budget.py --data data/paper_corridor --step 9.42 --goal-radius 4.71 "
      "--iterations 16000 --budgets 4000,6000,8000,10000,12000,16000 --per-family 16 --seeds 8 "
