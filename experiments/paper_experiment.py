@@ -146,12 +146,21 @@ def main() -> None:
                     help="the value chosen on validation (beside the paper's 0.6)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/paper_scale"))
+    ap.add_argument("--families", default=",".join(FAMILIES),
+                    help="a subset of the four problems (e.g. one rerun at a larger budget)")
+    ap.add_argument("--rrt-budget", type=int,
+                    help="instead: RRT* alone on the four problems up to this budget, runs "
+                         "stopping within 5 %%, and its success at 5 %% by each eighth of it "
+                         "(is --iterations enough?); writes OUT/paper_experiment_budget.md")
     a = ap.parse_args()
 
     t0 = time.perf_counter()
     sets = eval_suite.dataset_sets(a.data, 32, "test")
-    chosen = {f: pick(sets[f]) for f in FAMILIES}
-    take = lambda k: np.stack([getattr(sets[f], k)[chosen[f]] for f in FAMILIES])  # noqa: E731
+    fams = tuple(a.families.split(","))
+    if not set(fams) <= set(FAMILIES):
+        raise SystemExit(f"--families {a.families}: a subset of {','.join(FAMILIES)}")
+    chosen = {f: pick(sets[f]) for f in fams}
+    take = lambda k: np.stack([getattr(sets[f], k)[chosen[f]] for f in fams])  # noqa: E731
     occ, start, goal, oracle = take("occ"), take("start"), take("goal"), take("oracle")
     side = occ.shape[-1]
     scale = side / 64  # the 64 x 64 evaluation's geometry, scaled to this grid
@@ -161,6 +170,8 @@ def main() -> None:
                                goal_radius=evaluate.EvalConfig.goal_radius * scale,
                                heuristic_prob=a.heuristic_prob)
     opt = evaluate.optimal_costs(occ, start, goal)
+    if a.rrt_budget:
+        return rrt_budget(a, base, occ, start, goal, opt, fams)
     corridor, corridor_s = evaluate.corridors(occ, start, goal, base.corridor_eps)
     k_pred, k_plan = jax.random.split(jax.random.key(a.seed))
     # (row name, algorithm, heuristic, heuristic_prob)
@@ -186,7 +197,7 @@ def main() -> None:
 
     rng = np.random.default_rng(a.seed)
     problems = {}
-    for b, fam in enumerate(FAMILIES):
+    for b, fam in enumerate(fams):
         out = {}
         for label in runs:
             m = {n: measure(runs[label], n, a.iterations)[:, b] for n, _ in MEASURES}
@@ -209,7 +220,7 @@ def main() -> None:
                                           ("shorter initial path", "first_cost"),
                                           ("sooner within 5 %", "hit_1.05"),
                                           ("sooner within 1 %", "hit_1.01"))}
-                       for fam in FAMILIES}
+                       for fam in fams}
     summ = to_json(dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"), machine=machine.describe(),
         data=a.data, split="test", side=side, runs=a.runs, iterations=a.iterations,
@@ -223,12 +234,31 @@ def main() -> None:
     hs = {n: v["h"] for n, v in heuristics.items()} | {"corridor at 201": corridor,
                                                        "oracle at 64": oracle}
     viz.save_heuristic_grid(a.out / "paper_experiment_maps.png", occ, start, goal, hs,
-                            FAMILIES)
+                            fams)
     viz.save_measure_boxes(a.out / "paper_experiment_box.png",
                            {lab: {n: measure(r, n, a.iterations) for n, _ in MEASURES}
-                            for lab, r in runs.items()}, FAMILIES, dict(MEASURES),
+                            for lab, r in runs.items()}, fams, dict(MEASURES),
                            a.iterations)
     print(markdown(summ))
+
+
+def rrt_budget(a, base, occ, start, goal, opt, fams) -> None:
+    cfg = dataclasses.replace(base, iterations=a.rrt_budget, stop_at_target=1.05)
+    r = evaluate.planning_runs(occ, start, goal, None, opt, "rrt_star", cfg,
+                               jax.random.split(jax.random.key(a.seed))[1])
+    budgets = [a.rrt_budget * k // 8 for k in range(1, 9)]
+    lines = ["# RRT*'s success at 5 % on the four problems against the budget", "",
+             f"{a.runs} runs a problem (the experiment's seeds), runs stopping within 5 %; "
+             f"success at budget b = share of runs within 5 % of the optimum by iteration b. "
+             f"Step {cfg.step:.2f}, goal radius {cfg.goal_radius:.2f}.", "",
+             "| problem | " + " | ".join(str(b) for b in budgets) + " |",
+             "| --- | " + " | ".join("---" for _ in budgets) + " |"]
+    for b, fam in enumerate(fams):
+        hit = r.near_optimal[:, b]
+        lines.append(f"| {fam} | " + " | ".join(f"{np.mean(hit <= x):.2f}" for x in budgets)
+                     + " |")
+    write_text_atomic(a.out / "paper_experiment_budget.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
 
 
 def markdown(summ: dict) -> str:
@@ -245,7 +275,8 @@ def markdown(summ: dict) -> str:
     lines = [
         "# The paper's experiment at 201 x 201", "",
         f"Test split of `{summ['data']}`, {summ['side']} x {summ['side']} maps; "
-        f"{summ['runs']} runs of every method on each of four problems (n = 4 problems, "
+        f"{summ['runs']} runs of every method on each of {len(summ['problems'])} problems (n = "
+        f"{len(summ['problems'])} problems, "
         f"{summ['runs']} runs each, the same seeds for every method), every run "
         f"{summ['iterations']} iterations; step {summ['step']:.2f} cells, goal radius "
         f"{summ['goal_radius']:.2f} (the 64 x 64 evaluation's, scaled). Medians over runs "

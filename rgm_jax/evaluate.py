@@ -314,7 +314,7 @@ def evaluate_problems(state: train.TrainState, problems: ProblemSet, key, *,
                       disk_radius: float = 2.0, cfg: EvalConfig = EvalConfig(),
                       methods=tuple(METHODS)) -> SetResult:
     """Heuristic quality, model time and planning runs for a set of problems at the planning
-    resolution. The model sees the maps area-resampled to its input size. The oracle (the
+    resolution. The model sees the maps at its input size (``infer.model_maps``). The oracle (the
     ground truth at the model's resolution, or anything else given) is scored and planned with
     like the model's heuristic; ``methods`` that need an oracle are skipped without one."""
     occ = np.asarray(problems.occ, bool)

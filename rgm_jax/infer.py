@@ -68,10 +68,10 @@ def predict(state: TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,
 def heuristic_for(state: TrainState, occ_HxW, start_2, goal_2, key: jax.Array | None = None, *,
                   disk_radius: float = 2.0) -> np.ndarray:
     """The heuristic ``[H, W]`` float32 in [0, 1] for one problem on a map ``occ_HxW`` (bool,
-    True = obstacle) with start and goal ``(x, y)`` in its cells. The map is area-resampled to
-    the model's ``s x s`` (a non-square map is stretched), start and goal scaled with it; h_T
-    is resized back linearly. Raises ValueError (naming the point) for a start or goal off the
-    map or in an obstacle, or equal to each other."""
+    True = obstacle) with start and goal ``(x, y)`` in its cells. The map is brought to the
+    model's ``s x s`` by ``model_maps`` (a non-square map is stretched), start and goal scaled
+    with it; h_T is resized back linearly. Raises ValueError (naming the point) for a start or
+    goal off the map or in an obstacle, or equal to each other."""
     occ = np.asarray(occ_HxW, bool)
     if occ.ndim != 2:
         raise ValueError(f"occ_HxW must be 2-D [H, W], got shape {occ.shape}")
