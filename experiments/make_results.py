@@ -72,14 +72,32 @@ SECTIONS = [
      "map coarsened to 64 x 64 (walls and gaps kept), its output resized back; the four "
      "problems chosen by the rule in the script's docstring before any run; every method on "
      "the same 120 seeds, every run the whole budget (the length at the budget is known)."),
+    ("Is the four-map budget enough? RRT* on the four problems",
+     "python experiments/paper_experiment.py --data data/paper_corridor --checkpoint "
+     "small=checkpoints/small --rrt-budget 40000", "paper_scale/paper_experiment_budget.md", [],
+     "Measured after the experiment above: on its forest problem RRT* reaches 5 % in only 46 % "
+     "of its runs by the 10 000 iterations that validation chose (where forests reach 99 %), "
+     "short of the 90 % the experiment asks; 25 000 gets 93 %. The same seeds as the "
+     "experiment, so the same runs."),
+    ("The forest problem again at 25 000 iterations",
+     "python experiments/paper_experiment.py --data data/paper_corridor --checkpoint "
+     "small=checkpoints/small --checkpoint paper=checkpoints/paper_small --families forest "
+     "--iterations 25000 --out experiments/results/paper_scale/forest_25000",
+     "paper_scale/forest_25000/paper_experiment.md", [],
+     "The four-map experiment's forest problem with a budget at which RRT* reaches 5 % in at "
+     "least 90 % of its runs: every method, the same seeds, whole runs. Started 2026-12-22 and "
+     "cut by the session's end after three of its eight rows (RRT*, Informed RRT*, HRRT* with "
+     "the shipped model at P_h 0.4, cached in `results/paper_scale/forest_25000/runs/`): the "
+     "same command plans the other five and writes the table."),
     ("The whole 201 x 201 test split: the shipped model",
      "rgm-jax eval --checkpoint checkpoints/small --data data/paper_corridor --split test "
      "--per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
      "--heuristic-prob 0.45 --out experiments/results/paper_scale/eval_small",
      "paper_scale/eval_small/eval.md", [],
      "Every method of the 64 x 64 headline on the whole test split (128 problems of each "
-     "family, four on each of its 32 maps), the planner's geometry scaled by 201 / 64. The oracle row is the corridor after the 64 x 64 round trip; HRRT* "
-     "on the corridor computed at 201 is beside it."),
+     "family, four on each of its 32 maps), the planner's geometry scaled by 201 / 64. The "
+     "oracle row is the corridor after the 64 x 64 round trip; HRRT* on the corridor "
+     "computed at 201 is beside it."),
     ("The whole 201 x 201 test split: `small` trained on the paper's training set",
      "rgm-jax eval --checkpoint checkpoints/paper_small --data data/paper_corridor --split "
      "test --per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "

@@ -190,7 +190,9 @@ def main() -> None:
              ("HRRT* oracle at 64", "hrrt_star", oracle, PAPER_PROB)]
     runs = {}
     for label, alg, h, p in rows:
-        cfg = base if p is None else dataclasses.replace(base, heuristic_prob=p)
+        # a method that samples no heuristic is planned (and cached) at one heuristic_prob
+        p = evaluate.EvalConfig.heuristic_prob if p is None else p
+        cfg = dataclasses.replace(base, heuristic_prob=p)
         runs[label] = cached_runs(a.out / "runs", label, (occ, start, goal, h, opt, alg, cfg),
                                   lambda c=cfg, al=alg, hh=h: evaluate.planning_runs(
                                       occ, start, goal, hh, opt, al, c, k_plan))
