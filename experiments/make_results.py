@@ -87,8 +87,9 @@ SECTIONS = [
      "The four-map experiment's forest problem with a budget at which RRT* reaches 5 % in at "
      "least 90 % of its runs: every method, the same seeds, whole runs. Started 2026-12-22 and "
      "cut by the session's end after four of its eight rows (RRT*, Informed RRT*, HRRT* with "
-     "the shipped model at P_h 0.4 and 0.45, cached in `results/paper_scale/forest_25000/runs/`): the "
-     "same command plans the other four and writes the table."),
+     "the shipped model at P_h 0.4 and 0.45, cached in "
+     "`results/paper_scale/forest_25000/runs/`): the same command plans the other four and "
+     "writes the table."),
     ("The whole 201 x 201 test split: the shipped model",
      "rgm-jax eval --checkpoint checkpoints/small --data data/paper_corridor --split test "
      "--per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
