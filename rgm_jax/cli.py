@@ -281,11 +281,12 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
-    geom = {k: v for k, v in (("step", a.step), ("goal_radius", a.goal_radius)) if v is not None}
+    given = {k: v for k, v in (("step", a.step), ("goal_radius", a.goal_radius),
+                               ("fallback_after", a.fallback_after)) if v is not None}
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
                               heuristic_prob=a.heuristic_prob, heuristic_mode=a.heuristic_mode,
                               ompl_problems=a.ompl_problems,
-                              stop_at_target=None if a.full_runs else 1.05, **geom)
+                              stop_at_target=None if a.full_runs else 1.05, **given)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
         gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
@@ -440,6 +441,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--heuristic-mode", default="proportional",
                     choices=("proportional", "free", "threshold"),
                     help="HRRT*'s sampling distribution (PlannerConfig.heuristic_mode)")
+    ev.add_argument("--fallback-after", type=int,
+                    help="HRRT* without a path by this iteration stops sampling the heuristic "
+                         "for the rest of the run (PlannerConfig.fallback_after; default: "
+                         "EvalConfig's, never)")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--ompl-problems", type=int, default=4,
                     help="problems per set also run with OMPL's RRTstar (0: none)")

@@ -22,12 +22,15 @@ from rgm_jax.io_utils import to_json
 from rgm_jax.results import EvalSummary, ProblemSet, SetResult
 
 
-def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, ProblemSet]:
+def dataset_sets(data_dir, per_family: int, split: str = "test",
+                 maps: tuple[int, int] | None = None) -> dict[str, ProblemSet]:
     """family -> its ``ProblemSet`` (maps at the planning resolution, the dataset's ground
     truth as the oracle, group "seen" or "unseen"): ``per_family`` problems of each family
     from ``split`` (the final evaluation reads "test"; choices are made on "val"), spread
     over its maps (the first problem of every map,
-    then the second, ...), so a small set still sees many maps."""
+    then the second, ...), so a small set still sees many maps. ``maps=(lo, hi)`` draws
+    them from the family's maps lo..hi-1 only (in the split's order): two disjoint ranges
+    are two samples that share no map, a selection sample and its confirmation."""
     man = json.loads((Path(data_dir) / "manifest.json").read_text())
     seen = set(man["config"]["split"]["train"])
     fams = sorted({s["family"] for s in man["shards"] if s["split"] == split})
@@ -40,7 +43,17 @@ def dataset_sets(data_dir, per_family: int, split: str = "test") -> dict[str, Pr
         maps_, ids = zip(*(_plan_maps(Path(data_dir) / s["file"]) for s in files), strict=True)
         offsets = np.cumsum([0] + [len(m) for m in maps_[:-1]])
         map_id = np.concatenate([i + o for i, o in zip(ids, offsets, strict=True)])
-        idx = spread_over_maps(map_id, per_family)
+        pool = np.arange(len(map_id))
+        if maps is not None:
+            lo, hi = maps
+            if not 0 <= lo < hi <= len(np.concatenate(maps_)):
+                raise ValueError(f"maps={maps}: {fam} has maps 0..{len(np.concatenate(maps_)) - 1}"
+                                 f" in the {split} split of {data_dir}")
+            pool = np.nonzero((map_id >= lo) & (map_id < hi))[0]
+        if maps is not None and per_family > len(pool):
+            raise ValueError(f"per_family={per_family}: {fam} has {len(pool)} problems in the "
+                             f"{split} split of {data_dir}" + (f" on maps {maps}" if maps else ""))
+        idx = pool[spread_over_maps(map_id[pool], per_family)]
         occ = np.concatenate(maps_)[map_id[idx]]
         out[fam] = ProblemSet(occ=occ, start=d["start"][idx].astype(np.float64),
                               goal=d["goal"][idx].astype(np.float64),
@@ -376,9 +389,13 @@ def markdown(summ) -> str:
     if dataclasses.is_dataclass(summ):
         summ = to_json(summ)
     cfg = summ["config"]
+    fallback = cfg.get("fallback_after")  # absent: None (to_json drops it), or an older file
+    fallback = ("" if fallback is None else
+                f"; a run without a path by iteration {fallback} samples no heuristic from then "
+                "on (fallback_after)")
     lines = [f"Seeds {cfg['seeds']} per problem and method, a budget of {cfg['iterations']} "
              f"iterations, heuristic_prob {cfg['heuristic_prob']}, sampling "
-             f"{cfg.get('heuristic_mode', 'proportional')}. Runs that miss the budget "
+             f"{cfg.get('heuristic_mode', 'proportional')}{fallback}. Runs that miss the budget "
              "are censored there: speedup = median over problems of (RRT*'s restricted mean "
              "iterations / the method's), 95 % two-level bootstrap interval (maps, then runs); "
              "every method on the same problems. Success = share of runs within the budget. "

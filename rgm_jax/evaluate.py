@@ -76,6 +76,9 @@ class EvalConfig:
     # model (docs/evaluation.md); the planner's own default is the paper's P_h = 0.4.
     heuristic_prob: float = 0.45
     heuristic_mode: str = "proportional"  # how (PlannerConfig.heuristic_mode)
+    # HRRT* stops sampling a heuristic that has not led to a path by this iteration
+    # (PlannerConfig.fallback_after); None: it samples it for the whole budget.
+    fallback_after: int | None = None
     target_ratios: tuple[float, ...] = (1.01, 1.05, 1.10)
     n_boot: int = 2000
     seed: int = 0
@@ -109,6 +112,11 @@ class EvalConfig:
         if self.seeds < 1 or self.ompl_problems < 0 or self.iterations % self.ompl_record_every:
             raise ValueError("EvalConfig: seeds >= 1, ompl_problems >= 0, and iterations a "
                              "multiple of ompl_record_every")
+        if self.fallback_after is not None and (not isinstance(self.fallback_after, int)
+                                                or isinstance(self.fallback_after, bool)
+                                                or self.fallback_after < 0):
+            raise ValueError(f"EvalConfig.fallback_after={self.fallback_after!r}: must be None "
+                             "or an int >= 0")
         if not self.corridor_eps >= 0:
             raise ValueError(f"EvalConfig.corridor_eps={self.corridor_eps!r}: must be >= 0")
 
@@ -157,8 +165,9 @@ def planner_config(algorithm: str, cfg: EvalConfig) -> PlannerConfig:
                          max_nodes=cfg.iterations + 1, step=cfg.step,
                          goal_radius=cfg.goal_radius,
                          heuristic_prob=cfg.heuristic_prob, heuristic_mode=cfg.heuristic_mode,
-                         heuristic_threshold=cfg.threshold, target_ratios=cfg.target_ratios,
-                         stop_at_target=cfg.stop_at_target, keep_tree=False, max_path=2)
+                         heuristic_threshold=cfg.threshold, fallback_after=cfg.fallback_after,
+                         target_ratios=cfg.target_ratios, stop_at_target=cfg.stop_at_target,
+                         keep_tree=False, max_path=2)
 
 
 def planning_runs(occ_BxHxW, start_Bx2, goal_Bx2, heuristic_BxHxW, opt_B, algorithm: str,

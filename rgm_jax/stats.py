@@ -172,3 +172,48 @@ def estimate(x_SxB, ok_SxB, rng: np.random.Generator, *, map_id_B=None,
     per = x.mean(0)
     return Estimate(mean=float(per.mean()), ci95=(float(lo), float(hi)),
                     median=float(np.median(per)), success=float(np.mean(ok_SxB)), problems=B)
+
+
+def seeded_speedups(base_SxB, new_KxSxB: dict, budget: int, rng: np.random.Generator, *,
+                    map_id_B=None, n_boot: int = 2000) -> tuple[dict, dict]:
+    """``speedup`` for methods each trained from K seeds: ``new_KxSxB[name]`` holds the runs of
+    its K models ``[K, S, B]``, every model planned on the baseline's S planner seeds. Per
+    problem the baseline's restricted mean over the mean of the K models' restricted means;
+    its median over problems, with a three-level bootstrap interval (training seeds drawn with
+    replacement, then maps, then runs; one draw of maps and runs serves every method, so the
+    pairs are kept), which holds the spread between training seeds as well as problems and
+    runs. Returns ``{name: Speedup}`` and ``{(x, y): (ratio, low, high)}``, the ratio of x's
+    median speedup over y's for every ordered pair, with its interval from the same draws."""
+    a = np.minimum(np.asarray(base_SxB, np.float64), budget)
+    news = {k: np.minimum(np.asarray(v, np.float64), budget) for k, v in new_KxSxB.items()}
+    S, B = a.shape
+    for k, v in news.items():
+        if v.ndim != 3 or v.shape[1:] != (S, B):
+            raise ValueError(f"new_KxSxB[{k!r}] {v.shape}: expected [K, {S}, {B}]")
+    members = _members(map_id_B, B)
+
+    def med(ma, mb):
+        return np.median(ma / np.maximum(mb, 1.0))
+
+    point = {k: med(a.mean(0), v.mean((0, 1))) for k, v in news.items()}
+    boot = {k: np.empty(n_boot) for k in news}
+    for i, (P, idx) in enumerate(_resamples(members, S, rng, n_boot)):
+        ma = np.take_along_axis(a[:, P], idx, 0).mean(0)
+        for k, v in news.items():
+            ks = rng.integers(0, len(v), len(v))
+            mb = np.take_along_axis(v[ks][:, :, P], idx[None], 1).mean((0, 1))
+            boot[k][i] = med(ma, mb)
+    out = {}
+    for k, v in news.items():
+        lo, hi = np.percentile(boot[k], [2.5, 97.5])
+        out[k] = Speedup(median=float(point[k]), ci95=(float(lo), float(hi)), maps=len(members),
+                         problems=int(B), runs=int(v.shape[0] * S * B),
+                         success_base=success(base_SxB, budget),
+                         success_new=success(new_KxSxB[k], budget))
+    pairs = {}
+    for x in news:
+        for y in news:
+            if x != y:
+                lo, hi = np.percentile(boot[x] / boot[y], [2.5, 97.5])
+                pairs[(x, y)] = (float(point[x] / point[y]), float(lo), float(hi))
+    return out, pairs

@@ -49,6 +49,9 @@ from rgm_jax.models.batch_norm import GRADS as BN_GRADS
 from rgm_jax.models.phase_conv import MODES as G_CONVS
 from rgm_jax.models.space_to_depth import MODES as D_CONVS
 from rgm_jax.models.thin_conv import MODES as THIN_CONVS
+from rgm_jax.models.unet import UNet
+
+ARCHS = ("rgm", "unet")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +76,15 @@ class ModelConfig:
     d_conv: str = "space_to_depth"  # D's stride-2 convs folded, or "direct" (the same math)
     g_conv: str = "phases"  # G's stride-2 and resize convs by phases, or "direct" (the same math)
     thin_conv: str = "taps"  # convs from or to <= 2 channels by taps, or "direct" (the same)
+    # The model study's arms (docs/model.md, "The model study"): which generator ("rgm", the
+    # recurrent one, or "unet", one pass with skips at ``unet_widths``, T = 1), whether the
+    # discriminators take part (False: none is trained or called, G learns from its pixel and
+    # path terms alone, and a step costs G's passes only), and the path term's relaxation
+    # rounds (0: no path term; its weight is Hyper.path_weight).
+    arch: str = "rgm"
+    unet_widths: tuple[int, ...] = (16, 32, 64)
+    adversarial: bool = True
+    path_iters: int = 0
 
     def __post_init__(self):
         for f in ("T", "size"):
@@ -88,6 +100,14 @@ class ModelConfig:
         if self.thin_conv not in THIN_CONVS:
             raise ValueError(f"ModelConfig.thin_conv={self.thin_conv!r}: expected one of "
                              f"{THIN_CONVS}")
+        if self.arch not in ARCHS:
+            raise ValueError(f"ModelConfig.arch={self.arch!r}: expected one of {ARCHS}")
+        if self.arch == "unet" and self.T != 1:
+            raise ValueError(f"ModelConfig.T={self.T}: a U-Net (arch='unet') makes one pass, "
+                             "so T must be 1")
+        if (not isinstance(self.path_iters, int) or isinstance(self.path_iters, bool)
+                or self.path_iters < 0):
+            raise ValueError(f"ModelConfig.path_iters={self.path_iters!r}: must be an int >= 0")
         if self.T_infer is not None and (not isinstance(self.T_infer, int)
                                          or self.T_infer < self.T):
             raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
@@ -162,6 +182,7 @@ class Hyper:
     pixel_weight: float = 0.0  # supervised pixel BCE; off in the paper
     d1_weight: float = 1.0  # G's weights on D1's (safety) and D2's (connectivity) terms;
     d2_weight: float = 1.0  # 0 trains G against one discriminator (an ablation)
+    path_weight: float = 0.0  # the path term's weight (ModelConfig.path_iters > 0 computes it)
 
     def as_arrays(self) -> Hyper:
         return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), self)
@@ -200,8 +221,12 @@ class TrainState:
     config: ModelConfig = struct.field(pytree_node=False, default=PRESETS["tiny"])
 
 
-def generator(cfg: ModelConfig, steps: int | None = None) -> Generator:
-    """The generator of ``cfg``, running ``steps`` recurrence steps (None: the trained T)."""
+def generator(cfg: ModelConfig, steps: int | None = None) -> Generator | UNet:
+    """The generator of ``cfg``, running ``steps`` recurrence steps (None: the trained T; a
+    U-Net makes its one pass whatever ``steps`` says)."""
+    if cfg.arch == "unet":
+        return UNet(widths=tuple(cfg.unet_widths), n_mid=cfg.n_res, bn_momentum=cfg.bn_momentum,
+                    bn_grad=cfg.bn_grad, conv=cfg.g_conv, thin=cfg.thin_conv)
     return Generator(
         in_width=cfg.in_width,
         enc_widths=tuple(cfg.enc_widths),
@@ -341,14 +366,12 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
 
     (h, logits), g_vjp, g_stats = jax.vjp(gen_fwd, state.g_params, has_aux=True)
 
-    # 2. the discriminators on [real; h_1; ...; h_T], one call each
-    fake = jax.lax.stop_gradient(h).reshape((T * B, s, s, 1))
-    x_all = jnp.concatenate([real, fake], axis=0)
-
+    # 2. the discriminators on [real; h_1; ...; h_T], one call each (arms without them skip it)
     def d_loss(dp, stats, cond):  # cond [B]: every group's (models/discriminator.py)
+        fake = jax.lax.stop_gradient(h).reshape((T * B, s, s, 1))
         lg, upd = D.apply(
             {"params": dp, "batch_stats": stats},
-            x_all,
+            jnp.concatenate([real, fake], axis=0),
             cond,
             groups=T + 1,
             train=True,
@@ -358,15 +381,18 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
         loss = losses.discriminator_loss(real_l, fake_l, hp.real_target)
         return loss, (upd["batch_stats"], real_l, fake_l)
 
-    d_grad = jax.value_and_grad(d_loss, has_aux=True)
-    (d1_l, (d1_stats, d1_real, d1_fake)), g1 = d_grad(state.d1_params, state.d1_stats, m)
-    (d2_l, (d2_stats, d2_real, d2_fake)), g2 = d_grad(state.d2_params, state.d2_stats, q)
-    d1_params, d1_opt = _apply(state.d1_params, g1, state.d1_opt, hp, hp.lr_d1)
-    d2_params, d2_opt = _apply(state.d2_params, g2, state.d2_opt, hp, hp.lr_d2)
-    d1_params = losses.clip_params(d1_params, hp.clip)
-    d2_params = losses.clip_params(d2_params, hp.clip)
+    d1_params, d1_stats, d1_opt = state.d1_params, state.d1_stats, state.d1_opt
+    d2_params, d2_stats, d2_opt = state.d2_params, state.d2_stats, state.d2_opt
+    if cfg.adversarial:
+        d_grad = jax.value_and_grad(d_loss, has_aux=True)
+        (d1_l, (d1_stats, d1_real, d1_fake)), g1 = d_grad(d1_params, d1_stats, m)
+        (d2_l, (d2_stats, d2_real, d2_fake)), g2 = d_grad(d2_params, d2_stats, q)
+        d1_params, d1_opt = _apply(d1_params, g1, d1_opt, hp, hp.lr_d1)
+        d2_params, d2_opt = _apply(d2_params, g2, d2_opt, hp, hp.lr_d2)
+        d1_params = losses.clip_params(d1_params, hp.clip)
+        d2_params = losses.clip_params(d2_params, hp.clip)
 
-    # 3. the generator against the updated discriminators
+    # 3. the generator against the updated discriminators, and its supervised terms
     def g_loss(h, logits):
         hf = h.reshape((T * B, s, s, 1))
 
@@ -381,12 +407,20 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
             )
             return lg.reshape(T, B)
 
-        l1, l2 = score(d1_params, d1_stats, m), score(d2_params, d2_stats, q)
-        adv = losses.generator_adv_loss(l1, l2, cfg.saturating, hp.d1_weight, hp.d2_weight)
+        adv = jnp.zeros((), jnp.float32)
+        if cfg.adversarial:
+            l1, l2 = score(d1_params, d1_stats, m), score(d2_params, d2_stats, q)
+            adv = losses.generator_adv_loss(l1, l2, cfg.saturating, hp.d1_weight, hp.d2_weight)
         pix = losses.pixel_loss(logits, real)
-        return hp.adv_weight * adv + hp.pixel_weight * pix, (adv, pix)
+        path = jnp.zeros((), jnp.float32)
+        if cfg.path_iters:  # per problem over the side, so its scale does not grow with s
+            path = losses.path_cost(h[-1, ..., 0], m[..., 0] > 0.5, q[..., 0] > 0.5,
+                                    q[..., 1] > 0.5, cfg.path_iters).mean() / s
+        total = hp.adv_weight * adv + hp.pixel_weight * pix + hp.path_weight * path
+        return total, (adv, pix, path)
 
-    (g_l, (g_adv, pix)), cot = jax.value_and_grad(g_loss, argnums=(0, 1), has_aux=True)(h, logits)
+    (g_l, (g_adv, pix, path)), cot = jax.value_and_grad(g_loss, argnums=(0, 1), has_aux=True)(
+        h, logits)
     (gg,) = g_vjp(cot)
     g_params, g_opt = _apply(state.g_params, gg, state.g_opt, hp, hp.lr_g)
 
@@ -404,10 +438,15 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
         key=key,
     )
     sig = jax.nn.sigmoid
+    if not cfg.adversarial:  # no discriminator ran: its entries are zeros (logs keep one form)
+        d1_l = d2_l = g1 = g2 = jnp.zeros((), jnp.float32)
+        d1_real = d2_real = jnp.full((B,), -jnp.inf, jnp.float32)  # sigmoid: 0
+        d1_fake = d2_fake = jnp.full((T, B), -jnp.inf, jnp.float32)
     metrics = dict(
         g_loss=g_l,
         g_adv=g_adv,
         pixel=pix,
+        path=path,
         d1_loss=d1_l,
         d2_loss=d2_l,
         d1_real=sig(d1_real).mean(),

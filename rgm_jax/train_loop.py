@@ -126,13 +126,16 @@ RESUMABLE = ("steps", "save_every", "keep", "eval_every", "figure_every")
 
 
 def _check_same_run(old: dict, new: dict, path: Path) -> None:
-    """A resumed run must be the run that was started (only ``RESUMABLE`` fields may change)."""
+    """A resumed run must be the run that was started (only ``RESUMABLE`` fields may change).
+    A field the run's config lacks was added since it started: it ran with its default."""
+    added = {"model": ModelConfig().to_json(),
+             "hyper": {f.name: f.default for f in dataclasses.fields(Hyper)}}
     diff = []
     for sec in ("run", "model", "hyper", "data"):
         for k in sorted(set(old.get(sec, {})) | set(new[sec])):
             if sec == "run" and k in RESUMABLE:
                 continue
-            a, b = old.get(sec, {}).get(k), new[sec].get(k)
+            a, b = old.get(sec, {}).get(k, added.get(sec, {}).get(k)), new[sec].get(k)
             if a != b and not (isinstance(a, float) and isinstance(b, float)
                                and np.float32(a) == np.float32(b)):
                 diff.append(f"{sec}.{k}: {a!r} in the run, {b!r} now")

@@ -402,3 +402,23 @@ def run_files():
     import types
 
     return types.SimpleNamespace(lines=metrics_lines, leaves=state_leaves)
+
+
+@pytest.fixture(scope="session")
+def tiny_batch():
+    """Four 32 x 32 problems of random clutter, start and goal squares in opposite corners, a
+    diagonal band as the ground truth: float32 batches for the tiny train step."""
+    B, S = 4, TINY_MODEL.size
+    rng = np.random.default_rng(0)
+    occ = rng.random((B, S, S, 1)) > 0.8
+    state = np.zeros((B, S, S, 2), np.float32)
+    state[:, 3:6, 3:6, 0] = 1
+    state[:, -6:-3, -6:-3, 1] = 1
+    heur = np.zeros((B, S, S, 1), np.float32)
+    for b in range(B):  # a diagonal band from start to goal
+        for i in range(S):
+            heur[b, i, max(0, i - 2) : i + 3, 0] = 1
+    heur *= ~occ
+    return dict(
+        map=np.asarray(occ, np.float32), state=np.asarray(state), heuristic=np.asarray(heur)
+    )

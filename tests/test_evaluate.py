@@ -1,5 +1,6 @@
 """Heuristic metrics by hand, the speedup statistic, and planning runs with an oracle."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -94,6 +95,31 @@ def test_bootstrap_resamples_maps_then_runs():
     assert exact.ci95 == (1.0, 1.0) and exact.median == 1.0
 
 
+
+def test_seeded_speedups_hold_the_spread_between_training_seeds():
+    """Two training seeds of one method, one twice as fast as the other, on runs without
+    noise: the point is the baseline over the seeds' mean, and the three-level interval spans
+    the two seeds' own speedups (a draw of seeds is {0, 0}, {0, 1} or {1, 1}); with one seed
+    the point is ``speedup``'s median; a twin of a method is level with it in every draw."""
+    rng = np.random.default_rng(2)
+    base = np.tile(rng.uniform(800, 1200, (1, 60)), (4, 1))
+    fast, slow = base / 4, base / 2
+    out, pairs = stats.seeded_speedups(
+        base, {"x": np.stack([fast, slow]), "one": fast[None], "twin": np.stack([fast, slow])},
+        6000, np.random.default_rng(0), map_id_B=np.repeat(np.arange(30), 2), n_boot=400)
+    x = out["x"]
+    assert x.median == pytest.approx(1 / ((1 / 4 + 1 / 2) / 2))
+    assert x.ci95[0] == pytest.approx(2.0) and x.ci95[1] == pytest.approx(4.0)
+    assert x.runs == 2 * 4 * 60 and x.maps == 30 and x.success_new == 1.0
+    one = stats.speedup(base, fast, 6000, np.random.default_rng(0))
+    assert out["one"].median == one.median == pytest.approx(4.0)
+    assert out["one"].ci95 == pytest.approx((4.0, 4.0))
+    r, lo, hi = pairs[("one", "x")]
+    assert r == pytest.approx(4.0 / x.median) and lo == pytest.approx(1.0) and hi > 1.5
+    assert pairs[("x", "twin")][0] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="expected"):
+        stats.seeded_speedups(base, {"x": fast}, 6000, np.random.default_rng(0))
+
 def test_map_ids_name_layouts():
     occ = np.zeros((4, 8, 8), bool)
     occ[1, 2, 2] = occ[3, 2, 2] = True
@@ -164,6 +190,50 @@ def test_eval_config_is_checked():
         evaluate.EvalConfig(iterations=250)
     with pytest.raises(ValueError, match="must hold 1.05"):
         evaluate.EvalConfig(target_ratios=(1.01, 1.1))
+    for bad in (-1, 2.0, True):
+        with pytest.raises(ValueError, match="EvalConfig.fallback_after=.*None or an int"):
+            evaluate.EvalConfig(fallback_after=bad)
+    # not bounded by the budget: a fallback after the last iteration is no fallback
+    assert evaluate.EvalConfig(iterations=1000, fallback_after=5000).fallback_after == 5000
+
+
+def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
+    """``rgm-jax eval --fallback-after N``: EvalConfig's (None) unless given, every planner
+    config of the evaluation, and eval.md's first line says so where it is set."""
+    from types import SimpleNamespace
+
+    from rgm_jax import checkpoint, cli, eval_suite
+    from rgm_jax.results import EvalSummary
+
+    class Built(Exception):
+        pass
+
+    def run(state, sets, cfg, **kw):
+        raise Built(cfg)
+
+    monkeypatch.setattr(checkpoint, "load", lambda path: (
+        SimpleNamespace(config=SimpleNamespace(size=64)), {}))
+    monkeypatch.setattr(checkpoint, "disk_radius", lambda meta: 2.0)
+    monkeypatch.setattr(eval_suite, "folder_sets", lambda *a, **kw: {"set": None})
+    monkeypatch.setattr(eval_suite, "run", run)
+    built = []
+    for extra in ([], ["--fallback-after", "500"]):
+        with pytest.raises(Built) as e:
+            cli.cmd_eval(cli.build_parser().parse_args(
+                ["eval", "--checkpoint", "c", "--maps", "m", "--out", "o", *extra]))
+        built.append(e.value.args[0])
+    assert built[0] == evaluate.EvalConfig(seeds=8, ompl_problems=4)  # the flags' defaults
+    assert built[1] == dataclasses.replace(built[0], fallback_after=500)
+    for alg in ("hrrt_star", "hrrt_star_informed"):
+        assert evaluate.planner_config(alg, built[1]).fallback_after == 500
+        assert evaluate.planner_config(alg, built[0]).fallback_after is None
+    T = 1000
+    summ = evaluate.summarise(_set_result(np.random.default_rng(1), 5), jax.random.key(0),
+                              evaluate.EvalConfig(iterations=T, n_boot=50))
+    first = [eval_suite.markdown(EvalSummary(
+        config=evaluate.EvalConfig(iterations=T, fallback_after=f), groups={"g": summ},
+        families={"f": summ})).splitlines()[0] for f in (None, 500)]
+    assert "fallback" not in first[0] and "by iteration 500" in first[1]
 
 
 def test_an_empty_set_has_no_speedup():

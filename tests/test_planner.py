@@ -381,6 +381,10 @@ def test_bad_config_is_named():
         PlannerConfig(iterations=150, record_every=100)
     with pytest.raises(ValueError, match="heuristic_prob"):
         PlannerConfig(heuristic_prob=1.5)
+    for bad in (-1, 2.0, True, "100"):
+        with pytest.raises(ValueError, match=r"PlannerConfig.fallback_after=.*None or an int"):
+            PlannerConfig(fallback_after=bad)
+    assert PlannerConfig(fallback_after=0).fallback_after == 0
 
 
 def test_heuristic_sampling_follows_the_mask():
@@ -466,6 +470,144 @@ def test_common_random_numbers_pair_the_algorithms():
     np.testing.assert_array_equal(informed.first_iter, rrt_.first_iter)
     np.testing.assert_array_equal(informed.first_cost, rrt_.first_cost)
     assert not np.array_equal(informed.cost_curve, rrt_.cost_curve)  # then they part
+
+
+# HRRT* that samples nothing but its heuristic (the goal aside): every difference the fallback
+# makes shows at once. SMALL's buffers and budget, on problems of SMALL's shapes.
+HRRT_ONLY_H = SMALL.replace(algorithm="hrrt_star", heuristic_prob=1.0)
+FALLBACK = 100  # the dead-end tests' fallback_after: a record boundary, a third of the budget
+
+
+def _dead_ends():
+    """Problems 0, 1: the heuristic's mass lies only in a walled-off pocket (bottom left) and
+    a wall hangs between start and goal, so goal-biased steering stops at it too: the tree
+    grows to the walls and stays there. Problems 2, 3: open maps, the near-optimal corridor."""
+    occ = np.zeros((4, H, W), bool)
+    occ[:2, 0:12, 14:18] = True
+    occ[:2, 20:32, 0:12] = True
+    occ[:2, 22:30, 2:10] = False
+    start = np.array([[4.5, 4.5], [6.5, 8.5], [4.5, 16.5], [16.5, 4.5]])
+    goal = np.array([[28.5, 4.5], [28.5, 8.5], [26.5, 16.5], [16.5, 26.5]])
+    heur = np.zeros((4, H, W), np.float32)
+    heur[:2, 22:30, 2:10] = 1.0
+    heur[2:] = [geometry.corridor(occ[b], start[b], goal[b], 0.1) for b in (2, 3)]
+    opt = np.array([geometry.optimal_cost(o, s, g)[0] for o, s, g in zip(occ, start, goal,
+                                                                         strict=True)])
+    return occ, start, goal, heur, opt
+
+
+@pytest.fixture(scope="module")
+def dead_ends():
+    """``run(**changes)``: ``HRRT_ONLY_H`` with ``changes`` on ``_dead_ends`` (``heur=None``
+    for the algorithms without one), and plain HRRT*'s runs there."""
+    occ, start, goal, heur, opt = _dead_ends()
+    keys = _small_keys(11)
+
+    def run(heur=heur, **changes):
+        return jax.device_get(plan_batch(occ, start, goal, heur, keys,
+                                         HRRT_ONLY_H.replace(**changes), opt_cost_B=opt))
+
+    return run, run()
+
+
+def _assert_same_runs(a, b, rows=slice(None)):
+    """Every field of two results (of the problems ``rows``), bit for bit."""
+    for (path, x), y in zip(jax.tree_util.tree_flatten_with_path(a)[0], jax.tree.leaves(b),
+                            strict=True):
+        np.testing.assert_array_equal(np.asarray(x)[:, rows], np.asarray(y)[:, rows],
+                                      err_msg=jax.tree_util.keystr(path))
+
+
+@pytest.mark.parametrize("alg, base", [
+    ("hrrt_star", "rrt_star"),
+    pytest.param("hrrt_star_informed", "informed_rrt_star", marks=pytest.mark.slow),
+])
+def test_fallback_after_zero_is_the_base_planner_bit_for_bit(dead_ends, alg, base):
+    """``fallback_after=0``: no run has a path before its first iteration here, so no run
+    samples its heuristic, and the uniforms it draws are the base planner's (STREAMS)."""
+    run, plain = dead_ends
+    never = run(algorithm=alg, fallback_after=0)
+    _assert_same_runs(never, run(heur=None, algorithm=base))
+    assert never.success[:, :2].any() and not plain.success[:, :2].any()  # the rule acted
+
+
+def test_fallback_after_the_budget_is_plain_hrrt_star(dead_ends):
+    run, plain = dead_ends
+    _assert_same_runs(run(fallback_after=HRRT_ONLY_H.iterations), plain)
+
+
+def test_fallback_leaves_a_heuristic_that_led_nowhere(dead_ends):
+    """A heuristic that has found no path by iteration ``fallback_after`` is dropped: the same
+    tree until then, then the base sampler's, which finds the way the heuristic hid. A run
+    whose heuristic found its path before then keeps it, bit for bit."""
+    run, plain = dead_ends
+    fell = run(fallback_after=FALLBACK)
+    dead, good = slice(0, 2), slice(2, 4)
+    # Plain HRRT*: the tree reaches the walls in a few nodes and never grows again.
+    n_SxB = plain.nodes[:, dead]
+    assert not plain.success[:, dead].any() and (n_SxB < 20).all()
+    for s, b in np.ndindex(n_SxB.shape):
+        for f in ("x", "y"):  # the nodes of the first FALLBACK iterations, in their slots
+            np.testing.assert_array_equal(getattr(fell.tree, f)[s, b, :n_SxB[s, b]],
+                                          getattr(plain.tree, f)[s, b, :n_SxB[s, b]])
+    r = FALLBACK // HRRT_ONLY_H.record_every
+    np.testing.assert_array_equal(fell.cost_curve[:, dead, :r], plain.cost_curve[:, dead, :r])
+    assert fell.success[:, dead].all() and (fell.first_iter[:, dead] > FALLBACK).all()
+    assert (fell.nodes[:, dead] > n_SxB).all()
+    # The corridors led to a path early: those runs never fall back.
+    assert ((plain.first_iter[:, good] > 0) & (plain.first_iter[:, good] <= FALLBACK)).all()
+    _assert_same_runs(fell, plain, good)
+
+
+def test_a_path_in_the_last_trusted_iteration_keeps_the_heuristic(dead_ends):
+    """The boundary end to end: a run whose first path came in iteration k - 1 (``first_iter``
+    k, iterations done) has a path by iteration k and keeps the heuristic, bit for bit; the
+    runs without a path by then fall back."""
+    run, plain = dead_ends
+    first_SxB = np.where(plain.success, plain.first_iter, 10**6)
+    s, b = np.unravel_index(np.argmin(first_SxB), first_SxB.shape)
+    k = int(first_SxB[s, b])
+    assert 0 < k < FALLBACK
+    fell = run(fallback_after=k)
+    _assert_same_runs(jax.tree.map(lambda x: x[s:s + 1], fell),
+                      jax.tree.map(lambda x: x[s:s + 1], plain), slice(b, b + 1))
+    later = first_SxB > k  # the corridors' later paths too
+    assert later.any() and not np.array_equal(fell.tree.x[later], plain.tree.x[later])
+
+
+def test_fallback_rule_at_its_boundaries():
+    """With ``fallback_after = k``: the heuristic before iteration k; from k on only in a run
+    whose first path came within iterations 0..k-1. ``first_iter`` counts the iterations
+    done, so a path found in iteration k - 1 is ``first_iter == k`` (0: the start reached the
+    goal)."""
+    from rgm_jax.planner import sampling
+
+    k = 5
+
+    def trusts(t, first):
+        return bool(rrt.trusts_heuristic(jnp.int32(t), jnp.int32(first), k))
+
+    assert trusts(0, -1) and trusts(k - 1, -1) and not trusts(k, -1) and not trusts(k + 9, -1)
+    assert trusts(k, k) and trusts(k + 9, k) and trusts(k, 0) and trusts(k + 9, 1)
+    assert not trusts(k, k + 1) and not trusts(k + 9, k + 1)
+    # What _sample draws at iteration t: the heuristic's cell, else the uniform point, both
+    # from the same uniforms (no goal samples, no heuristic coin).
+    occ, s, g = _small()
+    mask = np.zeros((16, 16), np.float32)
+    mask[12, 3] = 1.0
+    cdf = sampling.heuristic_cdf(jnp.asarray(mask))
+    cfg = TINY.replace(algorithm="hrrt_star", heuristic_prob=1.0, goal_bias=0.0,
+                       fallback_after=k)
+    u = jax.random.uniform(jax.random.key(0), (rrt.n_uniforms(cfg),))
+    x_h = np.asarray(sampling.from_cdf(u[4:7], cdf, 16, 16))
+    x_u = np.asarray(sampling.uniform(u[2:4], 16, 16))
+    assert not np.array_equal(x_h, x_u)
+    state = rrt.init_state(jnp.asarray(s[0], jnp.float32), 16, 16, cfg)
+    for t, first in [(0, -1), (k - 1, -1), (k, -1), (k + 9, -1), (k, k), (k + 9, k), (k, 0),
+                     (k, k + 1), (k + 9, k + 1)]:
+        x = rrt._sample(u, jnp.int32(t), state.replace(first_iter=jnp.int32(first)),
+                        jnp.asarray(s[0]), jnp.asarray(g[0]), cdf, 16, 16, cfg)
+        np.testing.assert_array_equal(x, x_h if trusts(t, first) else x_u, err_msg=(t, first))
 
 
 def test_buffer_prefixes_for_any_buffer_size():

@@ -18,20 +18,8 @@ UNOPTIMISED = {**train.step_compiler_options(), "xla_backend_optimization_level"
 
 
 @pytest.fixture(scope="module")
-def batch():
-    rng = np.random.default_rng(0)
-    occ = rng.random((B, S, S, 1)) > 0.8
-    state = np.zeros((B, S, S, 2), np.float32)
-    state[:, 3:6, 3:6, 0] = 1
-    state[:, -6:-3, -6:-3, 1] = 1
-    heur = np.zeros((B, S, S, 1), np.float32)
-    for b in range(B):  # a diagonal band from start to goal
-        for i in range(S):
-            heur[b, i, max(0, i - 2) : i + 3, 0] = 1
-    heur *= ~occ
-    return dict(
-        map=jnp.asarray(occ, jnp.float32), state=jnp.asarray(state), heuristic=jnp.asarray(heur)
-    )
+def batch(tiny_batch):
+    return {k: jnp.asarray(v) for k, v in tiny_batch.items()}
 
 
 def test_train_step_runs_without_retracing(batch):

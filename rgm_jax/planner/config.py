@@ -35,6 +35,12 @@ class PlannerConfig:
     # proportion to h, to h on free cells, or uniform over free cells with h > threshold.
     heuristic_mode: Literal["proportional", "free", "threshold"] = "proportional"
     heuristic_threshold: float = 0.5
+    # A heuristic that has not led to a path by iteration fallback_after is not trusted for
+    # the rest of the run: it samples its base sampler (uniform; informed for
+    # hrrt_star_informed) from then on, so a heuristic drawn across walls (mazes) cannot keep
+    # the tree from the goal for the whole budget. A run with a path by then keeps it.
+    # None: never fall back.
+    fallback_after: int | None = None
     neighbors: Literal["radius", "knn"] = "radius"
     k_near: int = 32  # static cap on the near set: the first k_near (oldest) nodes in the radius
     rewire_factor: float = 1.1  # OMPL's rewireFactor
@@ -111,6 +117,10 @@ class PlannerConfig:
         if not (isinstance(self.heuristic_threshold, int | float)
                 and 0.0 <= self.heuristic_threshold < 1.0):
             bad("heuristic_threshold", "must be in [0, 1)")
+        if self.fallback_after is not None and (not isinstance(self.fallback_after, int)
+                                                or isinstance(self.fallback_after, bool)
+                                                or self.fallback_after < 0):
+            bad("fallback_after", "must be None or an int >= 0")
         if self.cost_update not in ("relax", "doubling"):
             bad("cost_update", "must be 'relax' or 'doubling'")
         if self.stop_at_target is not None and not (

@@ -132,12 +132,26 @@ def draw_uniforms(key: jax.Array, n: int, cfg: PlannerConfig) -> jax.Array:
     return jnp.concatenate(parts, axis=1)
 
 
-def _sample(u: jax.Array, t_state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
+def trusts_heuristic(t, first_iter, fallback_after: int) -> jax.Array:
+    """Whether iteration ``t`` (0-based) may sample the heuristic under ``fallback_after``:
+    before that iteration always, from it on only in a run that had a path when it began.
+
+    Stateless: ``first_iter`` counts the iterations done when the first path appeared (0: the
+    start already reached the goal; -1: none yet), so a path found in iteration
+    ``fallback_after - 1`` has ``first_iter == fallback_after`` and keeps the heuristic, and
+    one found later cannot bring it back.
+    """
+    return (t < fallback_after) | ((first_iter >= 0) & (first_iter <= fallback_after))
+
+
+def _sample(u: jax.Array, t, state: _State, start, goal, cdf, H, W, cfg: PlannerConfig):
+    """Iteration ``t``'s sample from its uniforms ``u``. Which sampler is used only selects
+    among values drawn regardless, so the streams stay paired across algorithms (STREAMS)."""
     u_goal, u_heur = u[0], u[1]
     u_base = u[2:4]
     n_tries = _stream_widths(cfg)[2]
     if cfg.informed:
-        x = sampling.informed(u_base, u[4:4 + n_tries], start, goal, t_state.best_cost, H, W)
+        x = sampling.informed(u_base, u[4:4 + n_tries], start, goal, state.best_cost, H, W)
     else:
         x = sampling.uniform(u_base, H, W)
     if cfg.uses_heuristic:
@@ -146,8 +160,10 @@ def _sample(u: jax.Array, t_state: _State, start, goal, cdf, H, W, cfg: PlannerC
         use_h = (u_heur < cfg.heuristic_prob) & (cdf[-1] > 0)
         if cfg.informed:
             # Once a path exists, a heuristic sample outside the informed set cannot improve it.
-            has = jnp.isfinite(t_state.best_cost)
-            use_h &= ~has | sampling.in_ellipse(x_h, start, goal, t_state.best_cost)
+            has = jnp.isfinite(state.best_cost)
+            use_h &= ~has | sampling.in_ellipse(x_h, start, goal, state.best_cost)
+        if cfg.fallback_after is not None:  # in Python: without the rule the program is unchanged
+            use_h &= trusts_heuristic(t, state.first_iter, cfg.fallback_after)
         x = jnp.where(use_h, x_h, x)
     return jnp.where(u_goal < cfg.goal_bias, goal, x)
 
@@ -303,7 +319,7 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     tree = state.tree
     active = (state.done_iter < 0) & (tree.n < N)
 
-    x_rand = _sample(u, state, start, goal, cdf, H, W, cfg)
+    x_rand = _sample(u, t, state, start, goal, cdf, H, W, cfg)
     i_near, d2_near, scan_nearest = _nearest(state, x_rand, active, H, W, cfg)
     scan_near = scan_goal = jnp.array(False)
     i_near = jnp.minimum(i_near, N - 1)  # an inactive run's grid answer may be empty

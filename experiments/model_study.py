@@ -1,0 +1,407 @@
+"""The model study (issue 38): do the adversarial losses and the recurrence earn their keep?
+
+Five arms, two training seeds each, trained to the same compute (XLA's FLOP count of one
+lowered train step times the steps: the shipped recipe's 1800 steps at batch 8), each
+checkpointed at a third, two thirds and all of it; scored on two disjoint validation samples
+(the first and the last 16 maps of every family's 32: 64 problems a family each) at one
+sampling rule, chosen beforehand on the selection sample. The arms, the rules and the
+decision are in docs/model.md, "The model study", written before any run.
+
+    python experiments/model_study.py plan                      # arms, FLOPs, steps
+    python experiments/model_study.py train --arm B --seed 0    # resumable; one core each:
+    taskset -c 1 python experiments/model_study.py train --arm C --seed 0
+    python experiments/model_study.py rule                      # the sampling rule (selection)
+    python experiments/model_study.py score --sample selection  # every run x checkpoint
+    python experiments/model_study.py score --sample confirmation
+    python experiments/model_study.py report
+
+Runs go to ``runs/model_study/<arm>_s<seed>`` (gitignored), exports with recomputed BatchNorm
+statistics beside them (``..._x<step>``, as the shipped model was exported); every scored
+row's runs are cached under ``experiments/results/model_study/runs/`` by a hash of what fixes
+them, so a rerun replans nothing it has.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+from rgm_jax.distributed import split_cpu_into_devices
+
+if "train" not in sys.argv[1:2]:
+    split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rgm_jax import checkpoint, eval_suite, evaluate, machine, train, train_loop  # noqa: E402
+from rgm_jax.io_utils import to_json, write_json_atomic, write_npz_atomic, write_text_atomic  # noqa: E402
+from rgm_jax.results import ProblemSet, Runs  # noqa: E402
+
+DATA = "data/small_v2_corridor"
+RUNS = Path("runs/model_study")
+OUT = Path("experiments/results/model_study")
+SEEDS = (0, 1)
+BUDGET_STEPS_A = 1800  # the shipped model's steps: the study's compute is the shipped compute
+BATCH = 8
+SAMPLES = {"selection": (0, 16), "confirmation": (16, 32)}  # maps of each family's val split
+PER_FAMILY = 64
+EVAL_SEEDS = 4
+HARD_FIRST = 1000  # a hard problem: RRT*'s median first path past this many iterations
+# Arm E's path term: rounds enough for every training problem's shortest free chain (at most
+# 156 cells at 64 x 64, data/small_v2_corridor), and a weight that gives its gradient on G's
+# parameters the pixel term's norm at initialisation (200 against 13, two seeds' first batch)
+PATH_ITERS = 192
+PATH_WEIGHT = 15.0
+
+SMALL, HS = train.PRESETS["small"], train.HYPER_PRESETS["small"]
+ARMS = {
+    "A": ("the shipped recipe: T = 3, two discriminators, pixel term", SMALL, HS),
+    "B": ("one pass, pixel loss only (T = 1, no discriminators: Neural RRT*'s recipe)",
+          dataclasses.replace(SMALL, T=1, adversarial=False), HS),
+    "C": ("the recurrence without discriminators (T = 3, pixel loss)",
+          dataclasses.replace(SMALL, adversarial=False), HS),
+    "D": ("a U-Net (32, 64, 128, two residual blocks at 16 x 16), pixel loss; its forward "
+          "pass costs A's T = 3 passes",
+          dataclasses.replace(SMALL, arch="unet", T=1, adversarial=False,
+                              unet_widths=(32, 64, 128), n_res=2), HS),
+    "E": ("C plus the path term (the cheapest free chain start to goal through h)",
+          dataclasses.replace(SMALL, adversarial=False, path_iters=PATH_ITERS),
+          dataclasses.replace(HS, path_weight=PATH_WEIGHT)),
+}
+
+
+def step_flops(model: train.ModelConfig, hyper: train.Hyper, B: int = BATCH) -> float:
+    """XLA's FLOP count of one train step at batch ``B`` (lowered, before optimisation)."""
+    s = model.size
+    st = jax.eval_shape(lambda k: train.init_state(k, model, hyper), jax.random.key(0))
+    b = {k: jax.ShapeDtypeStruct((B, s, s, c), jnp.float32)
+         for k, c in (("map", 1), ("state", 2), ("heuristic", 1))}
+    ca = jax.jit(train.train_step).lower(st, b).cost_analysis()
+    return float((ca[0] if isinstance(ca, list | tuple) else ca)["flops"])
+
+
+def forward_flops(model: train.ModelConfig, hyper: train.Hyper, B: int = 1) -> float:
+    """XLA's FLOP count of the generator's inference (all its steps) for ``B`` problems."""
+    s = model.size
+    st = jax.eval_shape(lambda k: train.init_state(k, model, hyper), jax.random.key(0))
+    x = {k: jax.ShapeDtypeStruct((B, s, s, c), jnp.float32) for k, c in (("m", 1), ("q", 2))}
+    G = train.generator(model)
+    ca = jax.jit(lambda p, st_, m, q: G.apply({"params": p, "batch_stats": st_}, q, m, m,
+                                              train=False)).lower(
+        st.g_params, st.g_stats, x["m"], x["q"]).cost_analysis()
+    return float((ca[0] if isinstance(ca, list | tuple) else ca)["flops"])
+
+
+def plan() -> dict:
+    """Per arm: its step's FLOPs, the steps that spend A's budget (a multiple of 30, so its
+    thirds are whole steps), its inference FLOPs and parameter count."""
+    f_a = step_flops(*ARMS["A"][1:])
+    out = {}
+    for arm, (what, model, hyper) in ARMS.items():
+        f = step_flops(model, hyper)
+        steps = int(round(BUDGET_STEPS_A * f_a / f / 30)) * 30
+        st = jax.eval_shape(lambda k, m=model, h=hyper: train.init_state(k, m, h),
+                            jax.random.key(0))
+        out[arm] = dict(what=what, step_gflop=f / 1e9, steps=steps, budget_tflop=steps * f / 1e12,
+                        infer_gflop=forward_flops(model, hyper) / 1e9,
+                        g_params=train.param_count(st.g_params),
+                        model=model.to_json(), hyper=dataclasses.asdict(hyper))
+    return out
+
+
+def run_config(steps: int, seed: int) -> train_loop.RunConfig:
+    # saved every sixth, so a killed run loses little; the thirds are the scored points
+    return train_loop.RunConfig(steps=steps, batch_size=BATCH, seed=seed, save_every=steps // 6,
+                                keep=10, eval_every=steps // 10, figure_every=steps // 3,
+                                eval_problems=64)
+
+
+def cmd_plan(a) -> None:
+    p = plan()
+    write_json_atomic(OUT / "arms.json", to_json(dict(arms=p, budget_steps_a=BUDGET_STEPS_A,
+                                                      batch=BATCH, machine=machine.one_line())))
+    md = [f"Every arm trains to the compute of the shipped recipe's {BUDGET_STEPS_A} steps at "
+          f"batch {BATCH} (XLA's FLOP count of the lowered train step), two seeds "
+          f"{SEEDS}, checkpoints at a third, two thirds and all of it.", "",
+          "| arm | what | step GFLOP | steps | training TFLOP | inference GFLOP / problem | "
+          "G params |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for arm, r in p.items():
+        md.append(f"| {arm} | {r['what']} | {r['step_gflop']:.2f} | {r['steps']} | "
+                  f"{r['budget_tflop']:.1f} | {r['infer_gflop']:.2f} | {r['g_params']:,} |")
+    write_text_atomic(OUT / "arms.md", "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def cmd_train(a) -> None:
+    arms = json.loads((OUT / "arms.json").read_text())["arms"]
+    _, model, hyper = ARMS[a.arm]
+    out = RUNS / f"{a.arm}_s{a.seed}"
+    train_loop.fit(run_config(arms[a.arm]["steps"], a.seed), model, hyper, a.data, out,
+                   resume=(out / "config.json").exists(), progress=False, devices=1)
+
+
+# ----------------------------------------------------------------------------------------
+# Scoring
+# ----------------------------------------------------------------------------------------
+
+
+def sample(data_dir: str, name: str) -> tuple[ProblemSet, np.ndarray]:
+    sets = eval_suite.dataset_sets(data_dir, PER_FAMILY, "val", maps=SAMPLES[name])
+    cat = lambda k: np.concatenate([getattr(s, k) for s in sets.values()])  # noqa: E731
+    fam = np.concatenate([[f] * len(s) for f, s in sets.items()])
+    return ProblemSet(occ=cat("occ"), start=cat("start"), goal=cat("goal"),
+                      oracle=cat("oracle")), fam
+
+
+def eval_config(rule: dict) -> evaluate.EvalConfig:
+    return evaluate.EvalConfig(seeds=EVAL_SEEDS, ompl_problems=0,
+                               heuristic_prob=rule["heuristic_prob"],
+                               fallback_after=rule["fallback_after"])
+
+
+def _cache(tag: dict) -> Path:
+    h = hashlib.sha256(json.dumps(tag, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return OUT / "runs" / f"{h}.npz"
+
+
+def cached_runs(tag: dict, plan_fn) -> tuple[Runs, dict]:
+    """``plan_fn() -> (Runs, extra arrays)``, or what an earlier call with this ``tag`` left."""
+    path = _cache(tag)
+    if path.exists():
+        with np.load(path) as z:
+            runs = Runs(first_iter=z["first_iter"], first_cost=z["first_cost"],
+                        final_cost=z["final_cost"], success=z["success"], hit=z["hit"],
+                        iter_s=z["iter_s"])
+            return runs, {k[2:]: z[k] for k in z.files if k.startswith("x_")}
+    runs, extra = plan_fn()
+    write_npz_atomic(path, dict(first_iter=runs.first_iter, first_cost=runs.first_cost,
+                                final_cost=runs.final_cost, success=runs.success,
+                                hit=runs.hit, iter_s=runs.iter_s,
+                                tag=np.array(json.dumps(tag, sort_keys=True, default=str)),
+                                **{f"x_{k}": v for k, v in extra.items()}))
+    return runs, extra
+
+
+def baseline(data_dir: str, name: str, cfg: evaluate.EvalConfig, ps: ProblemSet,
+             method: str = "rrt_star"):
+    """A method that depends on no model on a sample (RRT*, or HRRT* on the dataset's oracle),
+    and the optima. RRT*'s runs do not depend on the sampling rule: its cache tag leaves the
+    rule out, so every rule shares them."""
+    key = jax.random.key(0)
+    state, meta = checkpoint.load("checkpoints/small")  # for its input size only
+    if method == "rrt_star":
+        cfg = dataclasses.replace(cfg, heuristic_prob=0.0, fallback_after=None)
+
+    def go():
+        res = evaluate.evaluate_problems(state, ps, key, cfg=cfg, methods=(method,),
+                                         disk_radius=checkpoint.disk_radius(meta))
+        return res.runs[method], dict(opt=res.opt_cost, map_id=res.map_id)
+
+    runs, x = cached_runs(dict(data=data_dir, sample=name, cfg=dataclasses.asdict(cfg),
+                               method=method), go)
+    return runs, x["opt"], x["map_id"]
+
+
+def model_runs(spec: str, data_dir: str, name: str, cfg: evaluate.EvalConfig, ps: ProblemSet):
+    state, meta = checkpoint.load_spec(spec)
+    key = jax.random.key(0)
+
+    def go():
+        res = evaluate.evaluate_problems(state, ps, key, cfg=cfg, methods=("hrrt_star",),
+                                         disk_radius=checkpoint.disk_radius(meta))
+        s = res.scores
+        return res.runs["hrrt_star"], dict(iou=s.iou, connected=s.connected, safe=s.safe,
+                                           mass_on_obstacles=s.mass_on_obstacles)
+
+    tag = dict(data=data_dir, sample=name, cfg=dataclasses.asdict(cfg), model=spec,
+               step=int(meta["step"]))
+    return cached_runs(tag, go)
+
+
+def row_stats(base: Runs, new: Runs, fam, map_id, budget: int, key) -> dict:
+    """Speedups over RRT* (all, seen, unseen, maze, hard), per-family success at 5 %."""
+    unseen = np.isin(fam, ("forest", "maze"))
+    hard = np.nanmedian(np.where(np.isfinite(base.first_iter), base.first_iter, budget),
+                        axis=0) > HARD_FIRST
+    groups = {"all": np.ones(len(fam), bool), "seen": ~unseen, "unseen": unseen,
+              "maze": fam == "maze", "hard": hard}
+    out = {}
+    for g, i in groups.items():
+        if not i.any():
+            continue
+        out[g] = dict(
+            near=evaluate.speedup(base.hit_at(1.05)[:, i], new.hit_at(1.05)[:, i], key, budget,
+                                  map_id_B=map_id[i]),
+            first=evaluate.speedup(base.first_iter[:, i], new.first_iter[:, i], key, budget,
+                                   map_id_B=map_id[i]))
+    out["success_5pct"] = {f: dict(rrt=float(np.isfinite(base.hit_at(1.05)[:, fam == f]).mean()),
+                                   new=float(np.isfinite(new.hit_at(1.05)[:, fam == f]).mean()))
+                           for f in dict.fromkeys(fam)}
+    out["success_first"] = dict(rrt=float(np.isfinite(base.first_iter).mean()),
+                                new=float(np.isfinite(new.first_iter).mean()))
+    return out
+
+
+# The sampling rule's candidates and its rule (docs/model.md, "The model study"): of the rows
+# whose success at 5 % is at most SUCCESS_TOL below RRT*'s on every family and whose pooled
+# first-path success is at most FIRST_TOL below RRT*'s, the largest median speedup to 5 %.
+RULE_PROBS = (0.3, 0.45, 0.6)
+RULE_FALLBACKS = (None, 250, 500, 1000)
+SUCCESS_TOL, FIRST_TOL = 0.02, 0.01
+
+
+def rule_ok(st: dict) -> bool:
+    fam_ok = all(v["new"] >= v["rrt"] - SUCCESS_TOL for v in st["success_5pct"].values())
+    return fam_ok and st["success_first"]["new"] >= st["success_first"]["rrt"] - FIRST_TOL
+
+
+def worst_deficit(st: dict) -> float:
+    """How far HRRT*'s success at 5 % falls below RRT*'s on its worst family (< 0: below)."""
+    return min(v["new"] - v["rrt"] for v in st["success_5pct"].values())
+
+
+def choose_rule(rows: dict) -> str:
+    ok = [k for k, r in rows.items() if r["ok"]]
+    if ok:
+        return max(ok, key=lambda k: rows[k]["all"]["near"].median or 0)
+    return max(rows, key=lambda k: worst_deficit(rows[k]))
+
+
+def cmd_rule(a) -> None:
+    ps, fam = sample(a.data, "selection")
+    rows = {}
+    for p in RULE_PROBS:
+        for fb in RULE_FALLBACKS:
+            cfg = eval_config(dict(heuristic_prob=p, fallback_after=fb))
+            rrt, opt, map_id = baseline(a.data, "selection", cfg, ps)
+            new, _ = model_runs(a.checkpoint, a.data, "selection", cfg,
+                                dataclasses.replace(ps, opt_cost=opt))
+            st = row_stats(rrt, new, fam, map_id, cfg.iterations, jax.random.key(1))
+            rows[f"{p:g} / {fb}"] = dict(heuristic_prob=p, fallback_after=fb, ok=rule_ok(st),
+                                         **st)
+            print(p, fb, st["all"]["near"].median, rule_ok(st), flush=True)
+    chosen = choose_rule(rows)
+    summ = to_json(dict(checkpoint=a.checkpoint, data=a.data, sample="selection",
+                        problems=len(fam), seeds=EVAL_SEEDS, rows=rows, chosen=chosen,
+                        admissible=any(r["ok"] for r in rows.values()),
+                        rule=dict(heuristic_prob=rows[chosen]["heuristic_prob"],
+                             fallback_after=rows[chosen]["fallback_after"]),
+                        machine=machine.one_line()))
+    write_json_atomic(OUT / "rule.json", summ)
+    write_text_atomic(OUT / "rule.md", rule_markdown(summ))
+    print(rule_markdown(summ))
+
+
+def _fmt(sp) -> str:
+    return eval_suite.fmt_speedup(sp)
+
+
+def rule_markdown(summ: dict) -> str:
+    md = [f"The sampling rule on the selection sample ({summ['problems']} validation problems, "
+          f"{summ['seeds']} seeds), `{summ['checkpoint']}`. Chosen: **{summ['chosen']}** "
+          f"(heuristic_prob / fallback_after): the fastest to within 5 % (median) of the rows "
+          f"within {SUCCESS_TOL * 100:.0f} points of RRT*'s success at 5 % on every family and "
+          f"{FIRST_TOL * 100:.0f} of its first-path success.", "",
+          "| heuristic_prob / fallback | 5 %, all | 5 %, unseen | first, all | first, hard | "
+          "success 5 % (HRRT* / RRT*), worst family | first-path success | rule |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for k, r in summ["rows"].items():
+        worst = min(r["success_5pct"].items(), key=lambda kv: kv[1]["new"] - kv[1]["rrt"])
+        md.append(f"| {k} | {_fmt(r['all']['near'])} | {_fmt(r['unseen']['near'])} | "
+                  f"{_fmt(r['all']['first'])} | {_fmt(r['hard']['first'])} | "
+                  f"{worst[0]} {worst[1]['new']:.1%} / {worst[1]['rrt']:.1%} | "
+                  f"{r['success_first']['new']:.1%} / {r['success_first']['rrt']:.1%} | "
+                  f"{'ok' if r['ok'] else '-'} |")
+    return "\n".join(md) + "\n"
+
+
+def exports(arm: str, seed: int) -> list[str]:
+    """The run's checkpoints, each exported once with recomputed statistics (as shipped)."""
+    run = RUNS / f"{arm}_s{seed}"
+    third = json.loads((run / "config.json").read_text())["run"]["steps"] // 3
+    steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir()
+                   if p.name.isdigit() and int(p.name) % third == 0)
+    specs = []
+    for step in steps:
+        dest = RUNS / f"{arm}_s{seed}_x{step}"
+        if not (dest / str(step)).exists():
+            checkpoint.export(run, dest, step, transform=train_loop.recomputed_stats(run, 64))
+        specs.append(str(dest))
+    return specs
+
+
+def cmd_score(a) -> None:
+    rule = json.loads((OUT / "rule.json").read_text())["rule"]
+    cfg = eval_config(rule)
+    ps, fam = sample(a.data, a.sample)
+    rrt, opt, map_id = baseline(a.data, a.sample, cfg, ps)
+    oracle, _, _ = baseline(a.data, a.sample, cfg, ps, "hrrt_star_oracle")
+    ps = dataclasses.replace(ps, opt_cost=opt)
+    key = jax.random.key(1)
+    rows = [dict(arm="oracle", seed=None, step=None, **row_stats(rrt, oracle, fam, map_id,
+                                                                   cfg.iterations, key))]
+    for arm in ARMS:
+        for seed in SEEDS:
+            if not (RUNS / f"{arm}_s{seed}" / "checkpoints").exists():
+                continue
+            for spec in exports(arm, seed):
+                new, x = model_runs(spec, a.data, a.sample, cfg, ps)
+                st = row_stats(rrt, new, fam, map_id, cfg.iterations, key)
+                step = int(spec.rsplit("_x", 1)[1])
+                rows.append(dict(arm=arm, seed=seed, step=step, spec=spec,
+                                 iou=float(x["iou"].mean()),
+                                 maze_connected=float(x["connected"][fam == "maze"].mean()),
+                                 **st))
+                print(arm, seed, step, st["all"]["near"].median, flush=True)
+    summ = to_json(dict(sample=a.sample, data=a.data, problems=len(fam), seeds=EVAL_SEEDS,
+                        rule=rule, rows=rows, machine=machine.one_line()))
+    write_json_atomic(OUT / f"score_{a.sample}.json", summ)
+    write_text_atomic(OUT / f"score_{a.sample}.md", score_markdown(summ))
+    print(score_markdown(summ))
+
+
+def score_markdown(summ: dict) -> str:
+    md = [f"The {summ['sample']} sample: {summ['problems']} validation problems (64 a family "
+          f"on maps {SAMPLES[summ['sample']]} of each family's 32), {summ['seeds']} planner "
+          f"seeds, heuristic_prob {summ['rule']['heuristic_prob']}, fallback_after "
+          f"{summ['rule']['fallback_after']}. Speedups of HRRT* over RRT* (median over "
+          "problems, bootstrap interval over maps and runs).", "",
+          "| arm | seed | step | 5 %, all | 5 %, unseen | 5 %, maze | first, all | first, hard | "
+          "worst family at 5 % (HRRT* / RRT*) | IoU | maze connected |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in summ["rows"]:
+        worst = min(r["success_5pct"].items(), key=lambda kv: kv[1]["new"] - kv[1]["rrt"])
+        nan = float("nan")
+        md.append(f"| {r['arm']} | {r['seed']} | {r['step']} | {_fmt(r['all']['near'])} | "
+                  f"{_fmt(r['unseen']['near'])} | {_fmt(r['maze']['near'])} | "
+                  f"{_fmt(r['all']['first'])} | {_fmt(r['hard']['first'])} | "
+                  f"{worst[0]} {worst[1]['new']:.1%} / {worst[1]['rrt']:.1%} | "
+                  f"{r.get('iou', nan):.3f} | {r.get('maze_connected', nan):.2f} |")
+    return "\n".join(md) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("plan")
+    tr = sub.add_parser("train")
+    tr.add_argument("--arm", required=True, choices=tuple(ARMS))
+    tr.add_argument("--seed", type=int, required=True, choices=SEEDS)
+    ru = sub.add_parser("rule")
+    ru.add_argument("--checkpoint", default="checkpoints/small")
+    sc = sub.add_parser("score")
+    sc.add_argument("--sample", required=True, choices=tuple(SAMPLES))
+    for p in (tr, ru, sc):
+        p.add_argument("--data", default=DATA)
+    a = ap.parse_args()
+    dict(plan=cmd_plan, train=cmd_train, rule=cmd_rule, score=cmd_score)[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,173 @@
+"""The model study's arms (docs/model.md, "The model study"): the path term against an exact
+shortest path, a step without discriminators against the supervised step written out by hand,
+the U-Net generator, and the configs that choose them."""
+
+import dataclasses
+import heapq
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from rgm_jax import losses, train, train_loop
+from rgm_jax.models import sample_noise
+
+UNOPTIMISED = {**train.step_compiler_options(), "xla_backend_optimization_level": 0}
+B, S = 4, 32
+
+
+def dijkstra(cost_HxW, free_HxW, start_HxW, goal_HxW):
+    """The cheapest 4-connected chain of free cells from a start cell to a goal cell, a chain
+    costing the sum of its cells' costs: (cost, cells) or (inf, [])."""
+    H, W = cost_HxW.shape
+    dist = np.full((H, W), np.inf)
+    prev = {}
+    pq = []
+    for r, c in zip(*np.nonzero(start_HxW & free_HxW), strict=True):
+        dist[r, c] = cost_HxW[r, c]
+        heapq.heappush(pq, (dist[r, c], r, c))
+    while pq:
+        d, r, c = heapq.heappop(pq)
+        if d > dist[r, c]:
+            continue
+        if goal_HxW[r, c]:
+            cells = [(r, c)]
+            while cells[-1] in prev:
+                cells.append(prev[cells[-1]])
+            return d, cells
+        for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            if 0 <= rr < H and 0 <= cc < W and free_HxW[rr, cc]:
+                nd = d + cost_HxW[rr, cc]
+                if nd < dist[rr, cc]:
+                    dist[rr, cc], prev[(rr, cc)] = nd, (r, c)
+                    heapq.heappush(pq, (nd, rr, cc))
+    return np.inf, []
+
+
+def test_path_cost_is_the_cheapest_free_chain_and_raises_h_along_it():
+    """Random maps and heuristics: the value is Dijkstra's over free cells, 0 where no free
+    chain joins start and goal (a wall across the map) or where the rounds are too few; the
+    gradient is nonzero exactly on Dijkstra's chain, d cost / d h there."""
+    rng = np.random.default_rng(3)
+    P, H, W, floor = 8, 9, 11, 0.02
+    h = rng.random((P, H, W)).astype(np.float32)
+    occ = rng.random((P, H, W)) < 0.25
+    start = np.zeros((P, H, W), bool)
+    goal = np.zeros((P, H, W), bool)
+    for p in range(P):  # anywhere, so that chains run in every direction
+        r0, c0, r1, c1 = rng.integers(0, (H - 1, W - 1, H - 1, W - 1))
+        if p == P - 1:  # either side of the wall below
+            r0, r1 = 0, H - 1
+        start[p, r0:r0 + 2, c0] = True
+        goal[p, r1, c1:c1 + 2] = True
+    goal &= ~start
+    occ[start | goal] = False
+    occ[-1, 4, :] = True  # a wall across the last map: no free chain
+    cost = -np.log(floor + (1 - floor) * h.astype(np.float64))
+    ref = [dijkstra(cost[p], ~occ[p], start[p], goal[p]) for p in range(P)]
+    assert np.isinf(ref[-1][0]) and sum(np.isfinite(r[0]) for r in ref) >= 4
+
+    f = jax.jit(losses.path_cost, static_argnums=4)
+    got = np.asarray(f(h, occ, start, goal, H * W))
+    want = np.array([r[0] if np.isfinite(r[0]) else 0.0 for r in ref])
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    far = np.array([len(cells) > 3 for _, cells in ref])  # chains of more than 2 rounds
+    assert far.sum() >= 4 and not np.asarray(f(h, occ, start, goal, 2))[far].any()
+
+    g = np.asarray(jax.grad(lambda x: f(x, occ, start, goal, H * W).sum())(jnp.asarray(h)))
+    for p, (c, cells) in enumerate(ref):
+        on = np.zeros((H, W), bool)
+        for r, cc in cells:
+            on[r, cc] = True
+        assert (g[p][~on] == 0).all(), p
+        if np.isfinite(c):
+            np.testing.assert_allclose(g[p][on], -(1 - floor) / (floor + (1 - floor) * h[p][on]),
+                                       rtol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def batch(tiny_batch):
+    return {k: jnp.asarray(v) for k, v in tiny_batch.items()}
+
+
+@pytest.mark.slow
+def test_a_step_without_discriminators_is_the_supervised_step(batch):
+    """``adversarial=False`` with the path term: G's new parameters are one Adam step on the
+    gradient of (pixel_weight x pixel BCE + path_weight x mean path cost / s), written out
+    here with jax.grad and optax (float64); the discriminators, their statistics and their
+    optimiser states come back untouched, bit for bit."""
+    cfg = dataclasses.replace(train.PRESETS["tiny"], adversarial=False, path_iters=2 * S)
+    hp = train.Hyper(pixel_weight=3.0, path_weight=0.5)
+    st0 = train.init_state(jax.random.key(5), cfg, hp)
+    kz = jax.random.key(9)
+    with jax.enable_x64(True):
+        st = train.astype(st0, np.float64)
+        b = train.astype(batch, np.float64)
+        new, m = jax.jit(train.train_step, compiler_options=UNOPTIMISED)(st, b, kz)
+        m_, q_, real = b["map"], b["state"], b["heuristic"]
+        z = sample_noise(kz, (B, S, S, 1), cfg.noise)
+
+        def loss(gp):
+            (h, logits), _ = train.generator(cfg).apply(
+                {"params": gp, "batch_stats": st.g_stats}, q_, m_, z, train=True,
+                mutable=["batch_stats"])
+            path = losses.path_cost(h[-1, ..., 0], m_[..., 0] > 0.5, q_[..., 0] > 0.5,
+                                    q_[..., 1] > 0.5, cfg.path_iters)
+            return 3.0 * losses.pixel_loss(logits, real) + 0.5 * path.mean() / S, path
+
+        (_, path), grads = jax.value_and_grad(loss, has_aux=True)(st.g_params)
+        upd, _ = optax.scale_by_adam(b1=0.5, b2=0.999, eps=1e-8).update(grads, st.g_opt)
+        want = jax.tree.map(lambda p, u: p - st.hyper.lr_g * u, st.g_params, upd)
+        for x, y in zip(jax.tree.leaves(new.g_params), jax.tree.leaves(want), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+        assert (np.asarray(path) > 0).all()  # every problem's chain counted
+        np.testing.assert_allclose(m["path"], path.mean() / S, rtol=1e-9)
+    assert float(m["g_adv"]) == 0.0 and float(m["d1_loss"]) == 0.0 and float(m["d2_fake"]) == 0
+    d = lambda s: (s.d1_params, s.d1_stats, s.d2_params, s.d2_stats, s.d1_opt, s.d2_opt)  # noqa
+    for x, y in zip(jax.tree.leaves(d(new)), jax.tree.leaves(d(st)), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_the_unet_arm_trains_and_generates_one_pass(batch):
+    """The U-Net takes the generator's place everywhere: a step, ``generate`` (one output),
+    a pixel loss that falls on a fixed batch, and the layers (skips included) it should have."""
+    cfg = dataclasses.replace(train.PRESETS["tiny"], arch="unet", T=1, adversarial=False,
+                              unet_widths=(8, 16, 32))
+    st = train.init_state(jax.random.key(1), cfg, train.Hyper(lr_g=3e-3, pixel_weight=10.0))
+    step = jax.jit(train.train_step, compiler_options=UNOPTIMISED)
+    pix = []
+    for _ in range(10):
+        st, m = step(st, batch)
+        pix.append(float(m["pixel"]))
+    assert np.mean(pix[-3:]) < 0.8 * pix[0], pix
+    h = train.generate(st, batch["map"], batch["state"], jax.random.key(0))
+    assert h.shape == (1, B, S, S, 1) and float(h.min()) >= 0 and float(h.max()) <= 1
+    # Its parameters counted by hand (3 x 3 kernels without bias, BatchNorm's scale and
+    # offset; the skips double the first decoder CBR's input at each level): in 3->8 232,
+    # enc_0 592, down_1 1184, enc_1 2336, down_2 4672, enc_2 9280, one residual block 18560,
+    # up_1 32->16 4640, dec_1a 32->16 4640, dec_1b 2336, up_0 16->8 1168, dec_0a 16->8 1168,
+    # dec_0b 592, out 8->1 with bias 73
+    assert train.param_count(st.g_params) == 51473
+
+
+def test_arm_configs_are_checked_and_old_runs_resume():
+    tiny = train.PRESETS["tiny"]
+    with pytest.raises(ValueError, match="arch"):
+        dataclasses.replace(tiny, arch="resnet")
+    with pytest.raises(ValueError, match="T must be 1"):
+        dataclasses.replace(tiny, arch="unet")
+    with pytest.raises(ValueError, match="path_iters"):
+        dataclasses.replace(tiny, path_iters=-1)
+    old = {"arch", "unet_widths", "adversarial", "path_iters"}
+    saved = {k: v for k, v in tiny.to_json().items() if k not in old}
+    assert train.ModelConfig.from_json(saved) == tiny  # a config saved before the arms
+    run = {"run": {}, "hyper": {}, "data": {}}
+    new = dict(run, model=tiny.to_json(), hyper={"path_weight": 0.0})
+    train_loop._check_same_run(dict(run, model=saved), new, Path("r"))
+    with pytest.raises(ValueError, match="model.adversarial"):
+        train_loop._check_same_run(dict(run, model=saved),
+                                   dict(new, model={**tiny.to_json(), "adversarial": False}),
+                                   Path("r"))
