@@ -85,11 +85,11 @@ SECTIONS = [
      "--iterations 25000 --out experiments/results/paper_scale/forest_25000",
      "paper_scale/forest_25000/paper_experiment.md", [],
      "The four-map experiment's forest problem with a budget at which RRT* reaches 5 % in at "
-     "least 90 % of its runs: every method, the same seeds, whole runs. Started 2026-12-22 and "
-     "cut by the session's end after four of its eight rows (RRT*, Informed RRT*, HRRT* with "
-     "the shipped model at P_h 0.4 and 0.45, cached in "
-     "`results/paper_scale/forest_25000/runs/`): the same command plans the other four and "
-     "writes the table."),
+     "least 90 % of its runs (97 % here): every method, whole runs, 120 runs each on seeds "
+     "shared by the methods; not the four-problem experiment's runs (its seeds are split over "
+     "the problems planned together, so a one-problem rerun draws others: an independent "
+     "sample). Planned 2026-12-21/22 over two sessions, its rows cached in "
+     "`results/paper_scale/forest_25000/runs/`."),
     ("The whole 201 x 201 test split: the shipped model",
      "rgm-jax eval --checkpoint checkpoints/small --data data/paper_corridor --split test "
      "--per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "

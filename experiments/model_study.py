@@ -13,7 +13,8 @@ decision are in docs/model.md, "The model study", written before any run.
     python experiments/model_study.py rule                      # the sampling rule (selection)
     python experiments/model_study.py score --sample selection  # every run x checkpoint
     python experiments/model_study.py score --sample confirmation
-    python experiments/model_study.py report
+    python experiments/model_study.py report                    # the decision by the rules
+    python experiments/model_study.py test                      # once, at the end
 
 Runs go to ``runs/model_study/<arm>_s<seed>`` (gitignored), exports with recomputed BatchNorm
 statistics beside them (``..._x<step>``, as the shipped model was exported); every scored
@@ -386,6 +387,162 @@ def score_markdown(summ: dict) -> str:
     return "\n".join(md) + "\n"
 
 
+# ----------------------------------------------------------------------------------------
+# The decision (docs/model.md, "The model study": the rules were written before the runs)
+# ----------------------------------------------------------------------------------------
+
+
+def arm_scores(rows: list[dict], steps: dict) -> dict:
+    """arm -> third (1, 2, 3) -> {seed: S, "score": geometric mean, "spread": |log ratio|}
+    of the two seeds' median speedups to within 5 % over all problems."""
+    out = {}
+    for r in rows:
+        if r["arm"] == "oracle" or r["step"] % (steps[r["arm"]] // 3):
+            continue
+        third = r["step"] // (steps[r["arm"]] // 3)
+        out.setdefault(r["arm"], {}).setdefault(third, {})[r["seed"]] = r["all"]["near"]["median"]
+    for thirds in out.values():
+        for d in thirds.values():
+            logs = [np.log(v) for k, v in d.items() if isinstance(k, int)]
+            d["score"] = float(np.exp(np.mean(logs)))
+            d["spread"] = float(np.ptp(logs)) if len(logs) > 1 else None
+    return out
+
+
+def beats(x: str, y: str, sel: dict, conf: dict) -> bool:
+    """X beats Y at the full budget: on selection the log difference of their scores exceeds
+    the larger seed spread, and on confirmation it has the same sign and half that size."""
+    sx, sy = sel[x][3], sel[y][3]
+    margin = max(sx["spread"] or 0.0, sy["spread"] or 0.0)
+    d_sel = np.log(sx["score"]) - np.log(sy["score"])
+    d_conf = np.log(conf[x][3]["score"]) - np.log(conf[y][3]["score"])
+    return bool(d_sel > margin and d_conf >= margin / 2)
+
+
+def decide(sel: dict, conf: dict, infer_gflop: dict) -> dict:
+    arms = [a for a in ARMS if 3 in sel.get(a, {}) and 3 in conf.get(a, {})
+            and len([k for k in sel[a][3] if isinstance(k, int)]) == len(SEEDS)]
+    beaten = {y: [x for x in arms if x != y and beats(x, y, sel, conf)] for y in arms}
+    survivors = [a for a in arms if not beaten[a]]
+    combined = {a: float(np.sqrt(sel[a][3]["score"] * conf[a][3]["score"])) for a in arms}
+    best = max(survivors, key=combined.get) if survivors else None
+    level = [a for a in survivors if a == best or not beats(best, a, sel, conf)]
+    cheapest = min(infer_gflop[a] for a in level) if level else None
+    cheap = [a for a in level if infer_gflop[a] <= 1.1 * cheapest]
+    ships = ("A" if "A" in cheap else min(cheap, key=lambda a: -combined[a])) if cheap else None
+    seed = None
+    if ships:
+        seed = max(SEEDS, key=lambda k: np.log(sel[ships][3][k]) + np.log(conf[ships][3][k]))
+    return dict(arms=arms, beaten_by=beaten, survivors=survivors, combined=combined, best=best,
+                level_with_best=level, ships=ships, ships_seed=seed,
+                test_reads=sorted(set(survivors) | {"A"}))
+
+
+def cmd_report(a) -> None:
+    plan_ = json.loads((OUT / "arms.json").read_text())["arms"]
+    steps = {k: v["steps"] for k, v in plan_.items()}
+    sel, conf = (arm_scores(json.loads((OUT / f"score_{n}.json").read_text())["rows"], steps)
+                 for n in ("selection", "confirmation"))
+    dec = decide(sel, conf, {k: v["infer_gflop"] for k, v in plan_.items()})
+    summ = to_json(dict(selection=sel, confirmation=conf, decision=dec, steps=steps))
+    write_json_atomic(OUT / "report.json", summ)
+    md = ["Median speedup of HRRT* over RRT* to within 5 % (all 320 problems of a sample), per "
+          "training seed and their geometric mean (the arm's score), at a third, two thirds "
+          "and all of the compute (62.9 TFLOP of training). Rules: docs/model.md, \"The model "
+          "study\".", "",
+          "| arm | compute | selection: seed 0 / 1 | score (spread) | confirmation: seed 0 / 1 "
+          "| score (spread) |", "| --- | --- | --- | --- | --- | --- |"]
+    for arm in ARMS:
+        for third in (1, 2, 3):
+            cells = []
+            for d in (sel, conf):
+                x = d.get(arm, {}).get(third)
+                if not x:
+                    cells += ["-", "-"]
+                    continue
+                per = " / ".join(f"{x[k]:.2f}" if k in x else "-" for k in SEEDS)
+                sp = "-" if x["spread"] is None else f"{x['spread']:.2f}"
+                cells += [per, f"{x['score']:.2f} ({sp})"]
+            md.append(f"| {arm} | {third}/3 | " + " | ".join(cells) + " |")
+    md += ["", f"Beaten (by whom): {dec['beaten_by']}. Survivors: {dec['survivors']}. Best by "
+           f"the combined score: {dec['best']}; level with it: {dec['level_with_best']}. "
+           f"Ships: {dec['ships']} (seed {dec['ships_seed']}). The test split reads: "
+           f"{dec['test_reads']}."]
+    write_text_atomic(OUT / "report.md", "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def cmd_test(a) -> None:
+    """The test split, read once: the arms ``report`` names (survivors and A), both seeds at
+    the full budget, at the rule, beside RRT* and the oracle; speedups per seed and pooled
+    over seeds (three-level bootstrap), A against each, and the goals for the arm that ships."""
+    from rgm_jax import stats
+
+    rule = json.loads((OUT / "rule.json").read_text())["rule"]
+    dec = json.loads((OUT / "report.json").read_text())["decision"]
+    steps = json.loads((OUT / "arms.json").read_text())["arms"]
+    cfg = eval_config(rule)
+    sets = eval_suite.dataset_sets(a.data, a.per_family, "test")
+    cat = lambda k: np.concatenate([getattr(x, k) for x in sets.values()])  # noqa: E731
+    fam = np.concatenate([[f] * len(x) for f, x in sets.items()])
+    ps = ProblemSet(occ=cat("occ"), start=cat("start"), goal=cat("goal"), oracle=cat("oracle"))
+    name = f"test{a.per_family}"
+    rrt, opt, map_id = baseline(a.data, name, cfg, ps)
+    oracle, _, _ = baseline(a.data, name, cfg, ps, "hrrt_star_oracle")
+    ps = dataclasses.replace(ps, opt_cost=opt)
+    key = jax.random.key(1)
+    per_seed, runs, extra = [], {}, {}
+    for arm in dec["test_reads"]:
+        full = steps[arm]["steps"]
+        for seed in SEEDS:
+            spec = str(RUNS / f"{arm}_s{seed}_x{full}")
+            new, x = model_runs(spec, a.data, name, cfg, ps)
+            runs.setdefault(arm, []).append(new)
+            extra[(arm, seed)] = x
+            per_seed.append(dict(arm=arm, seed=seed, iou=float(x["iou"].mean()),
+                                 maze_connected=float(x["connected"][fam == "maze"].mean()),
+                                 **row_stats(rrt, new, fam, map_id, cfg.iterations, key)))
+    unseen = np.isin(fam, ("forest", "maze"))
+    hard = np.nanmedian(np.where(np.isfinite(rrt.first_iter), rrt.first_iter, cfg.iterations),
+                        axis=0) > HARD_FIRST
+    groups = {"all": np.ones(len(fam), bool), "seen": ~unseen, "unseen": unseen,
+              "maze": fam == "maze", "hard": hard}
+    pooled = {}
+    for g, i in groups.items():
+        for target, it in (("near", lambda r: r.hit_at(1.05)), ("first", lambda r: r.first_iter)):
+            news = {arm: np.stack([it(r)[:, i] for r in rs]) for arm, rs in runs.items()}
+            news["oracle"] = it(oracle)[None, :, i]
+            sp, pairs = stats.seeded_speedups(it(rrt)[:, i], news, cfg.iterations,
+                                              np.random.default_rng(0), map_id_B=map_id[i])
+            pooled[f"{g} {target}"] = dict(speedup=sp, pairs={f"{x}/{y}": v for (x, y), v
+                                                               in pairs.items()})
+    summ = to_json(dict(data=a.data, split="test", per_family=a.per_family, problems=len(fam),
+                        seeds=EVAL_SEEDS, rule=rule, decision=dec, per_seed=per_seed,
+                        pooled=pooled, machine=machine.one_line()))
+    write_json_atomic(OUT / "test.json", summ)
+    md = [f"The test split, read once: {len(fam)} problems ({a.per_family} a family), "
+          f"{EVAL_SEEDS} planner seeds, heuristic_prob {rule['heuristic_prob']}, fallback_after "
+          f"{rule['fallback_after']}; per training seed, then both seeds pooled (bootstrap "
+          "over training seeds, maps and runs).", "",
+          "| arm | seed | 5 %, all | 5 %, unseen | 5 %, maze | first, hard | worst family at 5 % "
+          "(HRRT* / RRT*) | maze connected |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in summ["per_seed"]:
+        worst = min(r["success_5pct"].items(), key=lambda kv: kv[1]["new"] - kv[1]["rrt"])
+        md.append(f"| {r['arm']} | {r['seed']} | {_fmt(r['all']['near'])} | "
+                  f"{_fmt(r['unseen']['near'])} | {_fmt(r['maze']['near'])} | "
+                  f"{_fmt(r['hard']['first'])} | {worst[0]} {worst[1]['new']:.1%} / "
+                  f"{worst[1]['rrt']:.1%} | {r['maze_connected']:.2f} |")
+    md += ["", "| group, target | " + " | ".join(list(runs) + ["oracle"]) + " | A over each |",
+           "| --- | " + " | ".join("---" for _ in list(runs) + ["oracle"]) + " | --- |"]
+    for k, v in summ["pooled"].items():
+        cells = [_fmt(v["speedup"][m]) for m in list(runs) + ["oracle"]]
+        vs = "; ".join(f"{y} {p['ratio']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}]"
+                       for y in runs if y != "A" and (p := v["pairs"].get(f"A/{y}")))
+        md.append(f"| {k} | " + " | ".join(cells) + f" | {vs or '-'} |")
+    write_text_atomic(OUT / "test.md", "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -397,10 +554,14 @@ def main() -> None:
     ru.add_argument("--checkpoint", default="checkpoints/small")
     sc = sub.add_parser("score")
     sc.add_argument("--sample", required=True, choices=tuple(SAMPLES))
-    for p in (tr, ru, sc):
+    sub.add_parser("report")
+    te = sub.add_parser("test")
+    te.add_argument("--per-family", type=int, default=128)
+    for p in (tr, ru, sc, te):
         p.add_argument("--data", default=DATA)
     a = ap.parse_args()
-    dict(plan=cmd_plan, train=cmd_train, rule=cmd_rule, score=cmd_score)[a.cmd](a)
+    dict(plan=cmd_plan, train=cmd_train, rule=cmd_rule, score=cmd_score, report=cmd_report,
+         test=cmd_test)[a.cmd](a)
 
 
 if __name__ == "__main__":

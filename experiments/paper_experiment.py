@@ -147,7 +147,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/paper_scale"))
     ap.add_argument("--families", default=",".join(FAMILIES),
-                    help="a subset of the four problems (e.g. one rerun at a larger budget)")
+                    help="a subset of the four problems (e.g. one rerun at a larger budget); "
+                         "the runs' seeds are split over the problems planned together, so a "
+                         "subset draws other runs than the four-problem experiment: an "
+                         "independent sample")
     ap.add_argument("--rrt-budget", type=int,
                     help="instead: RRT* alone on the four problems up to this budget, runs "
                          "stopping within 5 %%, and its success at 5 %% by each eighth of it "

@@ -182,8 +182,10 @@ def seeded_speedups(base_SxB, new_KxSxB: dict, budget: int, rng: np.random.Gener
     its median over problems, with a three-level bootstrap interval (training seeds drawn with
     replacement, then maps, then runs; one draw of maps and runs serves every method, so the
     pairs are kept), which holds the spread between training seeds as well as problems and
-    runs. Returns ``{name: Speedup}`` and ``{(x, y): (ratio, low, high)}``, the ratio of x's
-    median speedup over y's for every ordered pair, with its interval from the same draws."""
+    runs. Returns ``{name: Speedup}`` and ``{(x, y): dict}`` for every ordered pair: the ratio
+    of x's median speedup over y's (``ratio``, ``ci95``) and of their logarithms (``log_ratio``,
+    ``log_ci95``: the share of y's gain that x keeps), each with its interval from the same
+    draws."""
     a = np.minimum(np.asarray(base_SxB, np.float64), budget)
     news = {k: np.minimum(np.asarray(v, np.float64), budget) for k, v in new_KxSxB.items()}
     S, B = a.shape
@@ -215,5 +217,9 @@ def seeded_speedups(base_SxB, new_KxSxB: dict, budget: int, rng: np.random.Gener
         for y in news:
             if x != y:
                 lo, hi = np.percentile(boot[x] / boot[y], [2.5, 97.5])
-                pairs[(x, y)] = (float(point[x] / point[y]), float(lo), float(hi))
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    llo, lhi = np.percentile(np.log(boot[x]) / np.log(boot[y]), [2.5, 97.5])
+                    lr = np.log(point[x]) / np.log(point[y])
+                pairs[(x, y)] = dict(ratio=float(point[x] / point[y]), ci95=(float(lo), float(hi)),
+                                     log_ratio=float(lr), log_ci95=(float(llo), float(lhi)))
     return out, pairs

@@ -114,9 +114,11 @@ def test_seeded_speedups_hold_the_spread_between_training_seeds():
     one = stats.speedup(base, fast, 6000, np.random.default_rng(0))
     assert out["one"].median == one.median == pytest.approx(4.0)
     assert out["one"].ci95 == pytest.approx((4.0, 4.0))
-    r, lo, hi = pairs[("one", "x")]
-    assert r == pytest.approx(4.0 / x.median) and lo == pytest.approx(1.0) and hi > 1.5
-    assert pairs[("x", "twin")][0] == pytest.approx(1.0)
+    p = pairs[("one", "x")]
+    assert p["ratio"] == pytest.approx(4.0 / x.median) and p["ci95"][0] == pytest.approx(1.0)
+    assert p["ci95"][1] > 1.5
+    assert pairs[("x", "one")]["log_ratio"] == pytest.approx(np.log(x.median) / np.log(4.0))
+    assert pairs[("x", "twin")]["ratio"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="expected"):
         stats.seeded_speedups(base, {"x": fast}, 6000, np.random.default_rng(0))
 

@@ -171,3 +171,42 @@ def test_arm_configs_are_checked_and_old_runs_resume():
         train_loop._check_same_run(dict(run, model=saved),
                                    dict(new, model={**tiny.to_json(), "adversarial": False}),
                                    Path("r"))
+
+
+def _study():
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "experiments" / "model_study.py"
+    spec = importlib.util.spec_from_file_location("model_study", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_study_decides_by_its_written_rules():
+    """docs/model.md's rules on made-up scores: a gap larger than both seed spreads on the
+    selection sample and half of it, same sign, on confirmation beats; a reversal on
+    confirmation does not; of the arms level with the best the cheapest at inference ships,
+    A at equal cost; the test split reads the survivors and A."""
+    ms = _study()
+    steps = {a: 30 * (k + 1) for k, a in enumerate(ms.ARMS)}
+
+    def rows(scores):
+        return [dict(arm=a, seed=sd, step=steps[a], all=dict(near=dict(median=v)))
+                for a, per in scores.items() for sd, v in zip(ms.SEEDS, per, strict=True)]
+
+    def run(sel, conf, gflop):
+        return ms.decide(ms.arm_scores(rows(sel), steps), ms.arm_scores(rows(conf), steps),
+                         gflop)
+
+    gflop = dict(A=1.12, B=0.37, C=1.12, D=1.15, E=1.12)
+    sel = dict(A=(3.0, 3.2), B=(2.0, 2.1), C=(3.1, 2.5), D=(2.0, 2.2), E=(3.0, 3.1))
+    conf = dict(A=(3.0, 3.0), B=(2.2, 2.3), C=(3.0, 2.9), D=(3.3, 3.4), E=(2.9, 3.0))
+    d = run(sel, conf, gflop)
+    assert d["beaten_by"]["B"] == ["A", "C", "E"]  # C's own spread (0.21) is below B's gap
+    assert d["beaten_by"]["D"] == [] and "D" in d["survivors"]  # confirmation reversed it
+    assert d["ships"] == "A" and d["ships_seed"] == 1 and d["test_reads"] == ["A", "C", "D", "E"]
+    sel["B"], conf["B"] = (3.1, 3.2), (3.0, 3.1)  # level with the best, a third of the cost
+    d = run(sel, conf, gflop)
+    assert d["ships"] == "B" and "B" in d["level_with_best"]
+    gflop["B"] = 1.2  # no longer cheaper: A at equal cost
+    assert run(sel, conf, gflop)["ships"] == "A"
