@@ -11,6 +11,7 @@ decision are in docs/model.md, "The model study", written before any run.
     python experiments/model_study.py train --arm B --seed 0    # resumable; one core each:
     taskset -c 1 python experiments/model_study.py train --arm C --seed 0
     python experiments/model_study.py rule                      # the sampling rule (selection)
+    python experiments/model_study.py rule --sample confirmation  # it against the fixed rule
     python experiments/model_study.py score --sample selection  # every run x checkpoint
     python experiments/model_study.py score --sample confirmation
     python experiments/model_study.py report                    # the decision by the rules
@@ -274,28 +275,44 @@ def choose_rule(rows: dict) -> str:
     return max(rows, key=lambda k: worst_deficit(rows[k]))
 
 
-def cmd_rule(a) -> None:
-    ps, fam = sample(a.data, "selection")
+def rule_rows(a, name: str, grid) -> tuple[dict, int]:
+    ps, fam = sample(a.data, name)
     rows = {}
-    for p in RULE_PROBS:
-        for fb in RULE_FALLBACKS:
-            cfg = eval_config(dict(heuristic_prob=p, fallback_after=fb))
-            rrt, opt, map_id = baseline(a.data, "selection", cfg, ps)
-            new, _ = model_runs(a.checkpoint, a.data, "selection", cfg,
-                                dataclasses.replace(ps, opt_cost=opt))
-            st = row_stats(rrt, new, fam, map_id, cfg.iterations, jax.random.key(1))
-            rows[f"{p:g} / {fb}"] = dict(heuristic_prob=p, fallback_after=fb, ok=rule_ok(st),
-                                         **st)
-            print(p, fb, st["all"]["near"].median, rule_ok(st), flush=True)
-    chosen = choose_rule(rows)
-    summ = to_json(dict(checkpoint=a.checkpoint, data=a.data, sample="selection",
-                        problems=len(fam), seeds=EVAL_SEEDS, rows=rows, chosen=chosen,
-                        admissible=any(r["ok"] for r in rows.values()),
-                        rule=dict(heuristic_prob=rows[chosen]["heuristic_prob"],
-                             fallback_after=rows[chosen]["fallback_after"]),
-                        machine=machine.one_line()))
-    write_json_atomic(OUT / "rule.json", summ)
-    write_text_atomic(OUT / "rule.md", rule_markdown(summ))
+    for p, fb in grid:
+        cfg = eval_config(dict(heuristic_prob=p, fallback_after=fb))
+        rrt, opt, map_id = baseline(a.data, name, cfg, ps)
+        new, _ = model_runs(a.checkpoint, a.data, name, cfg,
+                            dataclasses.replace(ps, opt_cost=opt))
+        st = row_stats(rrt, new, fam, map_id, cfg.iterations, jax.random.key(1))
+        rows[f"{p:g} / {fb}"] = dict(heuristic_prob=p, fallback_after=fb, ok=rule_ok(st), **st)
+        print(p, fb, st["all"]["near"].median, rule_ok(st), flush=True)
+    return rows, len(fam)
+
+
+def cmd_rule(a) -> None:
+    """On the selection sample: the grid and the choice (rule.json). On the confirmation
+    sample (after the choice): the chosen rule beside the best row without a fallback, the
+    fallback measured against the fixed heuristic_prob on problems that chose nothing."""
+    if a.sample == "selection":
+        rows, n = rule_rows(a, "selection", [(p, fb) for p in RULE_PROBS for fb in RULE_FALLBACKS])
+        chosen = choose_rule(rows)
+        extra = dict(chosen=chosen, admissible=any(r["ok"] for r in rows.values()),
+                     rule=dict(heuristic_prob=rows[chosen]["heuristic_prob"],
+                               fallback_after=rows[chosen]["fallback_after"]))
+        stem = "rule"
+    else:
+        sel = json.loads((OUT / "rule.json").read_text())
+        fixed = max((k for k, r in sel["rows"].items() if r["fallback_after"] is None),
+                    key=lambda k: sel["rows"][k]["all"]["near"]["median"])
+        grid = [(r["heuristic_prob"], r["fallback_after"])
+                for r in (sel["rows"][sel["chosen"]], sel["rows"][fixed])]
+        rows, n = rule_rows(a, a.sample, grid)
+        extra = dict(chosen=sel["chosen"], rule=sel["rule"])
+        stem = f"rule_{a.sample}"
+    summ = to_json(dict(checkpoint=a.checkpoint, data=a.data, sample=a.sample, problems=n,
+                        seeds=EVAL_SEEDS, rows=rows, machine=machine.one_line(), **extra))
+    write_json_atomic(OUT / f"{stem}.json", summ)
+    write_text_atomic(OUT / f"{stem}.md", rule_markdown(summ))
     print(rule_markdown(summ))
 
 
@@ -304,7 +321,8 @@ def _fmt(sp) -> str:
 
 
 def rule_markdown(summ: dict) -> str:
-    md = [f"The sampling rule on the selection sample ({summ['problems']} validation problems, "
+    md = [f"The sampling rule on the {summ.get('sample', 'selection')} sample "
+          f"({summ['problems']} validation problems, "
           f"{summ['seeds']} seeds), `{summ['checkpoint']}`. Chosen: **{summ['chosen']}** "
           f"(heuristic_prob / fallback_after): the fastest to within 5 % (median) of the rows "
           f"within {SUCCESS_TOL * 100:.0f} points of RRT*'s success at 5 % on every family and "
@@ -552,6 +570,7 @@ def main() -> None:
     tr.add_argument("--seed", type=int, required=True, choices=SEEDS)
     ru = sub.add_parser("rule")
     ru.add_argument("--checkpoint", default="checkpoints/small")
+    ru.add_argument("--sample", default="selection", choices=tuple(SAMPLES))
     sc = sub.add_parser("score")
     sc.add_argument("--sample", required=True, choices=tuple(SAMPLES))
     sub.add_parser("report")

@@ -94,6 +94,10 @@ def test_noise_reaches_every_step_and_T1_is_one_pass(gen, inputs):
     h1, _ = G1.apply(v, q, m, z, train=False)  # running fewer steps: the same first step
     assert h1.shape == (1, B, S, S, 1)
     np.testing.assert_allclose(h1[0], h[0], atol=1e-6)
+    # one pass is straight-line code: a scan of length 1 is a while loop in XLA, whose
+    # gradient XLA:CPU runs many times slower (the one-pass arm of the model study)
+    grad = jax.grad(lambda p: G1.apply({**v, "params": p}, q, m, z, train=False)[0].sum())
+    assert "while" not in jax.jit(grad).lower(v["params"]).as_text()
 
 
 @pytest.fixture(scope="module")

@@ -260,7 +260,10 @@ class Generator(nn.Module):
             length=n,
             unroll=min(self.unroll, n),
         )
-        step = Step(
+        # A scan of length 1 is still a while loop in XLA (unrolled or not), whose gradient
+        # XLA:CPU runs many times slower than straight-line code: one pass calls the scan's
+        # module directly, the same function with the same variables.
+        step = (HorizontalStep if n == 1 else Step)(
             self.in_width,
             tuple(self.enc_widths),
             self.n_res,
@@ -274,8 +277,11 @@ class Generator(nn.Module):
             self.thin,
             name="step",
         )
-        _, (h, logits) = step((hid, hid, z.astype(map_m.dtype)), state_q, map_m,
-                              jnp.arange(n, dtype=jnp.int32))
+        carry = (hid, hid, z.astype(map_m.dtype))
+        if n == 1:
+            _, (h, logits) = step(carry, state_q, map_m, jnp.zeros((), jnp.int32))
+            return h[None], logits[None]
+        _, (h, logits) = step(carry, state_q, map_m, jnp.arange(n, dtype=jnp.int32))
         return h, logits
 
 
