@@ -8,8 +8,9 @@ sampling rule, chosen beforehand on the selection sample. The arms, the rules an
 decision are in docs/model.md, "The model study", written before any run.
 
     python experiments/model_study.py plan                      # arms, FLOPs, steps
-    python experiments/model_study.py train --arm B --seed 0    # resumable; one core each:
-    taskset -c 1 python experiments/model_study.py train --arm C --seed 0
+    python experiments/model_study.py train --arm B --seed 0    # resumable (rerun it)
+    for s in 0 1; do (for arm in A B C D E; do                   # all ten, two at a time
+      python experiments/model_study.py train --arm $arm --seed $s; done) & done
     python experiments/model_study.py rule                      # the sampling rule (selection)
     python experiments/model_study.py rule --sample confirmation  # it against the fixed rule
     python experiments/model_study.py score --sample selection  # every run x checkpoint

@@ -14,19 +14,30 @@ from pathlib import Path
 import numpy as np
 
 
-def write_text_atomic(path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
+def _write_atomic(path, mode: str, write, *, fsync: bool = False) -> Path:
+    """``write(f)`` into a temporary file beside ``path``, then rename it into place, so
+    ``path`` is never half-written (a failure removes the temporary file); ``fsync`` puts the
+    bytes on disk before the rename. Returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, mode) as f:
+            write(f)
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be read
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return path
+
+
+def write_text_atomic(path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
+    _write_atomic(path, "w", lambda f: f.write(text))
 
 
 def to_json(x):
@@ -64,18 +75,4 @@ def sha256(path) -> str:
 
 def write_npz_atomic(path, arrays: dict) -> str:
     """Write to a temporary name, fsync, rename; return the sha256 of the bytes written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        digest = sha256(Path(tmp))
-        os.chmod(tmp, 0o644)  # mkstemp makes it private
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return digest
+    return sha256(_write_atomic(path, "wb", lambda f: np.savez(f, **arrays), fsync=True))
