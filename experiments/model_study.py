@@ -397,12 +397,13 @@ def score_markdown(summ: dict) -> str:
           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in summ["rows"]:
         worst = min(r["success_5pct"].items(), key=lambda kv: kv[1]["new"] - kv[1]["rrt"])
-        nan = float("nan")
+        iou = f"{r['iou']:.3f}" if "iou" in r else "-"
+        conn = f"{r['maze_connected']:.2f}" if "maze_connected" in r else "-"
         md.append(f"| {r['arm']} | {r['seed']} | {r['step']} | {_fmt(r['all']['near'])} | "
                   f"{_fmt(r['unseen']['near'])} | {_fmt(r['maze']['near'])} | "
                   f"{_fmt(r['all']['first'])} | {_fmt(r['hard']['first'])} | "
                   f"{worst[0]} {worst[1]['new']:.1%} / {worst[1]['rrt']:.1%} | "
-                  f"{r.get('iou', nan):.3f} | {r.get('maze_connected', nan):.2f} |")
+                  f"{iou} | {conn} |")
     return "\n".join(md) + "\n"
 
 
