@@ -340,7 +340,9 @@ def train_step(state: TrainState, batch: dict, key: jax.Array | None = None
     a dict of scalar metrics (plus per-step ``[T]`` arrays ``h_mean``, ``d1_fake_t``,
     ``d2_fake_t``). The noise comes from ``key`` when given (the state's key is then left as
     it is), else from the state's own key, which the step advances: the default, so a
-    checkpoint carries where its random sequence stands."""
+    checkpoint carries where its random sequence stands. A config without discriminators
+    (``adversarial=False``) skips their update and G's adversarial term (their metrics read
+    0); ``path_iters > 0`` adds ``path_weight`` times the path term (``losses.path_cost``)."""
     cfg, hp = state.config, state.hyper
     T = cfg.T
     m, q, real = batch["map"], batch["state"], batch["heuristic"]
