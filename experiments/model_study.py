@@ -56,9 +56,9 @@ SAMPLES = {"selection": (0, 16), "confirmation": (16, 32)}  # maps of each famil
 PER_FAMILY = 64
 EVAL_SEEDS = 4
 HARD_FIRST = 1000  # a hard problem: RRT*'s median first path past this many iterations
-# Arm E's path term: rounds enough for every training problem's shortest free chain (at most
-# 156 cells at 64 x 64, data/small_v2_corridor), and a weight that gives its gradient on G's
-# parameters the pixel term's norm at initialisation (200 against 13, two seeds' first batch)
+# Arm E's path term: rounds enough for the training problems' shortest free chains, and a
+# weight that gives its gradient on G's parameters the pixel term's norm at initialisation
+# (docs/model.md, "The model study", has the measurements behind both)
 PATH_ITERS = 192
 PATH_WEIGHT = 15.0
 
