@@ -211,20 +211,56 @@ def baseline(data_dir: str, name: str, cfg: evaluate.EvalConfig, ps: ProblemSet,
     return runs, x["opt"], x["map_id"]
 
 
+def params_digest(state: train.TrainState) -> str:
+    """What fixes the generator's function: its parameters and BatchNorm statistics, bytes."""
+    h = hashlib.sha256()
+    for x in jax.tree.leaves((state.g_params, state.g_stats)):
+        h.update(np.ascontiguousarray(x).tobytes())
+    return h.hexdigest()[:16]
+
+
+_SCORES = ("iou", "connected", "safe", "mass_on_obstacles")
+
+
 def model_runs(spec: str, data_dir: str, name: str, cfg: evaluate.EvalConfig, ps: ProblemSet):
     state, meta = checkpoint.load_spec(spec)
     key = jax.random.key(0)
+    dr = checkpoint.disk_radius(meta)
 
     def go():
         res = evaluate.evaluate_problems(state, ps, key, cfg=cfg, methods=("hrrt_star",),
-                                         disk_radius=checkpoint.disk_radius(meta))
-        s = res.scores
-        return res.runs["hrrt_star"], dict(iou=s.iou, connected=s.connected, safe=s.safe,
-                                           mass_on_obstacles=s.mass_on_obstacles)
+                                         disk_radius=dr)
+        return res.runs["hrrt_star"], {k: getattr(res.scores, k) for k in _SCORES}
 
+    # the parameters' digest is in the tag, because a path and a step name a run that can be
+    # trained again (runs/ is not kept between machines) and need not come out the same
     tag = dict(data=data_dir, sample=name, cfg=dataclasses.asdict(cfg), model=spec,
-               step=int(meta["step"]))
+               step=int(meta["step"]), params=params_digest(state))
+    _adopt_if_same(tag, lambda: evaluate.evaluate_problems(state, ps, key, cfg=cfg, methods=(),
+                                                          disk_radius=dr).scores)
     return cached_runs(tag, go)
+
+
+def _adopt_if_same(tag: dict, scores_fn) -> None:
+    """Rows cached before the digest joined the tag carry no digest: one is taken for this
+    model only if the model's heuristics score the same on every problem of the sample, to the
+    bit (``mass_on_obstacles`` is a sum over the whole heuristic, so equal values leave no
+    room for another function); otherwise it belonged to a model that is gone, and goes."""
+    old = _cache({k: v for k, v in tag.items() if k != "params"})
+    if _cache(tag).exists() or not old.exists():
+        return
+    s = scores_fn()
+    with np.load(old) as z:
+        arrays = {k: z[k] for k in z.files}
+    same = all(np.array_equal(np.asarray(getattr(s, k)), arrays[f"x_{k}"]) for k in _SCORES
+               if f"x_{k}" in arrays)
+    print(f"{tag['model']}: the cached row without a digest "
+          f"{'scores the same: kept' if same else 'does not score the same to the bit (another model, or this one on other hardware): dropped'}",
+          flush=True)
+    if same:
+        arrays["tag"] = np.array(json.dumps(tag, sort_keys=True, default=str))
+        write_npz_atomic(_cache(tag), arrays)
+    old.unlink()
 
 
 def row_stats(base: Runs, new: Runs, fam, map_id, budget: int, key) -> dict:

@@ -210,3 +210,39 @@ def test_the_study_decides_by_its_written_rules():
     assert d["ships"] == "B" and "B" in d["level_with_best"]
     gflop["B"] = 1.2  # no longer cheaper: A at equal cost
     assert run(sel, conf, gflop)["ships"] == "A"
+
+
+def test_a_cached_row_without_a_digest_is_kept_only_for_the_same_model(tmp_path, monkeypatch):
+    """A row cached before the parameters' digest joined the tag is taken over by a model
+    whose heuristics score the same on every problem, and dropped for one that differs in one
+    problem's mass by one ulp (a retrained run that did not come out the same)."""
+    from types import SimpleNamespace
+
+    from rgm_jax.results import Runs
+
+    ms = _study()
+    monkeypatch.setattr(ms, "OUT", tmp_path)
+    B = 5
+    rng = np.random.default_rng(0)
+    scores = {k: rng.random(B) for k in ms._SCORES}
+    runs = Runs(first_iter=rng.random((2, B)), first_cost=rng.random((2, B)),
+                final_cost=rng.random((2, B)), success=np.ones((2, B), bool),
+                hit=rng.random((2, B, 3)), iter_s=rng.random(B))
+    legacy = dict(model="runs/x", step=3, sample="selection")
+
+    def fill():
+        ms.cached_runs(legacy, lambda: (runs, scores))
+
+    tag = dict(legacy, params="abc")
+    fill()
+    ms._adopt_if_same(tag, lambda: SimpleNamespace(**scores))
+    assert ms._cache(tag).exists() and not ms._cache(legacy).exists()
+    got, x = ms.cached_runs(tag, lambda: pytest.fail("replanned a kept row"))
+    np.testing.assert_array_equal(got.first_iter, runs.first_iter)
+    np.testing.assert_array_equal(x["mass_on_obstacles"], scores["mass_on_obstacles"])
+
+    fill()
+    other = dict(scores, mass_on_obstacles=np.nextafter(scores["mass_on_obstacles"], 2.0))
+    tag2 = dict(legacy, params="def")
+    ms._adopt_if_same(tag2, lambda: SimpleNamespace(**other))
+    assert not ms._cache(tag2).exists() and not ms._cache(legacy).exists()
