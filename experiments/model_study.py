@@ -118,6 +118,55 @@ def plan() -> dict:
     return out
 
 
+def chain_cells(free_BxSxS, start_BxSxS, goal_BxSxS) -> np.ndarray:
+    """[B] the fewest cells of a 4-connected chain of free cells from the start disk to the
+    goal disk (-1: none), by breadth-first rounds; ``path_cost`` needs one round fewer."""
+    reach = start_BxSxS & free_BxSxS
+    cells = np.full(len(reach), -1)
+    r = 1
+    while True:
+        cells[(cells < 0) & (reach & goal_BxSxS).any(axis=(1, 2))] = r
+        grow = reach.copy()
+        grow[:, 1:] |= reach[:, :-1]
+        grow[:, :-1] |= reach[:, 1:]
+        grow[:, :, 1:] |= reach[:, :, :-1]
+        grow[:, :, :-1] |= reach[:, :, 1:]
+        grow &= free_BxSxS
+        if (cells >= 0).all() or np.array_equal(grow, reach):
+            return cells
+        reach, r = grow, r + 1
+
+
+def calibrate(data_dir: str) -> dict:
+    """Arm E's two settings, measured: the chain lengths of every training problem (the rounds
+    ``PATH_ITERS`` must cover), and, on each training seed's first batch at initialisation,
+    the norm of G's gradient of the pixel term (at its weight) and of the path term at weight
+    1 (``PATH_WEIGHT`` is their ratio, rounded)."""
+    from rgm_jax import data as data_lib
+    from rgm_jax.infer import state_images
+
+    d = data_lib.load(data_dir, "train")
+    r = train_loop.RunConfig().disk_radius
+    size = d["heuristic"].shape[-1]
+    q = state_images(d["start"] * float(d["scale"]), d["goal"] * float(d["scale"]), size, r)
+    cells = chain_cells(~d["maps_model"], q[..., 0] > 0.5, q[..., 1] > 0.5)
+    _, model, hyper = ARMS["E"]
+    step = jax.jit(train.train_step)
+    norms = {}
+    for seed in SEEDS:
+        k_init, k_data, _ = jax.random.split(jax.random.key(seed), 3)
+        batch = next(data_lib.batches(d, k_data, BATCH, disk_radius=r))
+        for term, hp in (("pixel", dataclasses.replace(hyper, path_weight=0.0)),
+                         ("path", dataclasses.replace(hyper, pixel_weight=0.0, path_weight=1.0))):
+            _, m = step(train.init_state(k_init, model, hp), batch)
+            norms.setdefault(term, []).append(float(m["g_grad_norm"]))
+    return dict(problems=len(cells), no_chain=int((cells < 0).sum()),
+                max_cells=int(cells.max()), median_cells=float(np.median(cells[cells >= 0])),
+                beyond=int((cells - 1 > PATH_ITERS).sum()),
+                pixel_grad_norm=norms["pixel"], path_grad_norm=norms["path"],
+                weight_by_rule=float(np.mean(norms["pixel"]) / np.mean(norms["path"])))
+
+
 def run_config(steps: int, seed: int) -> train_loop.RunConfig:
     # saved every sixth, so a killed run loses little; the thirds are the scored points
     return train_loop.RunConfig(steps=steps, batch_size=BATCH, seed=seed, save_every=steps // 6,
@@ -126,9 +175,10 @@ def run_config(steps: int, seed: int) -> train_loop.RunConfig:
 
 
 def cmd_plan(a) -> None:
-    p = plan()
+    p, cal = plan(), calibrate(a.data)
     write_json_atomic(OUT / "arms.json", to_json(dict(arms=p, budget_steps_a=BUDGET_STEPS_A,
-                                                      batch=BATCH, machine=machine.one_line())))
+                                                      batch=BATCH, path_calibration=cal,
+                                                      machine=machine.one_line())))
     md = [f"Every arm trains to the compute of the shipped recipe's {BUDGET_STEPS_A} steps at "
           f"batch {BATCH} (XLA's FLOP count of the lowered train step), two seeds "
           f"{SEEDS}, checkpoints at a third, two thirds and all of it.", "",
@@ -137,6 +187,16 @@ def cmd_plan(a) -> None:
     for arm, r in p.items():
         md.append(f"| {arm} | {r['what']} | {r['step_gflop']:.2f} | {r['steps']} | "
                   f"{r['budget_tflop']:.1f} | {r['infer_gflop']:.2f} | {r['g_params']:,} |")
+    md += ["", f"Arm E's path term. Its rounds, {PATH_ITERS}: the shortest free chain from start "
+           f"disk to goal disk of the {cal['problems']:,} training problems has at most "
+           f"{cal['max_cells']} cells (median {cal['median_cells']:.0f}; {cal['no_chain']} with "
+           f"none); {cal['beyond']} need more than {PATH_ITERS} rounds (the term is 0 on them, with no "
+           f"gradient). Its weight, "
+           f"{PATH_WEIGHT:g}: at initialisation, on each seed's first batch, G's gradient norm "
+           f"of the pixel term is {' / '.join(f'{x:.0f}' for x in cal['pixel_grad_norm'])} and "
+           f"of the path term at weight 1 "
+           f"{' / '.join(f'{x:.1f}' for x in cal['path_grad_norm'])}: a ratio of "
+           f"{cal['weight_by_rule']:.1f}."]
     write_text_atomic(OUT / "arms.md", "\n".join(md) + "\n")
     print("\n".join(md))
 
@@ -602,7 +662,7 @@ def cmd_test(a) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    sub.add_parser("plan")
+    pl = sub.add_parser("plan")
     tr = sub.add_parser("train")
     tr.add_argument("--arm", required=True, choices=tuple(ARMS))
     tr.add_argument("--seed", type=int, required=True, choices=SEEDS)
@@ -614,7 +674,7 @@ def main() -> None:
     sub.add_parser("report")
     te = sub.add_parser("test")
     te.add_argument("--per-family", type=int, default=128)
-    for p in (tr, ru, sc, te):
+    for p in (pl, tr, ru, sc, te):
         p.add_argument("--data", default=DATA)
     a = ap.parse_args()
     dict(plan=cmd_plan, train=cmd_train, rule=cmd_rule, score=cmd_score, report=cmd_report,

@@ -246,3 +246,26 @@ def test_a_cached_row_without_a_digest_is_kept_only_for_the_same_model(tmp_path,
     tag2 = dict(legacy, params="def")
     ms._adopt_if_same(tag2, lambda: SimpleNamespace(**other))
     assert not ms._cache(tag2).exists() and not ms._cache(legacy).exists()
+
+
+def test_chain_cells_counts_the_shortest_free_chain():
+    """The calibration's chain lengths against Dijkstra with unit costs on random maps (a wall
+    across one: no chain), start and goal disks overlapping walls as in the data."""
+    ms = _study()
+    rng = np.random.default_rng(5)
+    P, H, W = 12, 13, 17
+    occ = rng.random((P, H, W)) < 0.3
+    occ[-1, 6, :] = True
+    start = np.zeros((P, H, W), bool)
+    goal = np.zeros((P, H, W), bool)
+    for p in range(P):
+        r0, c0, r1, c1 = rng.integers(0, (H - 2, W - 2, H - 2, W - 2))
+        if p == P - 1:
+            r0, r1 = 0, H - 2
+        start[p, r0:r0 + 2, c0:c0 + 2] = True
+        goal[p, r1:r1 + 2, c1:c1 + 2] = True
+    got = ms.chain_cells(~occ, start, goal)
+    want = [dijkstra(np.ones((H, W)), ~occ[p], start[p], goal[p])[0] for p in range(P)]
+    want = np.array([-1 if np.isinf(w) else int(w) for w in want])
+    assert (want == -1).sum() >= 1 and (want > 4).sum() >= 4
+    np.testing.assert_array_equal(got, want)
