@@ -14,7 +14,7 @@ decision are in docs/model.md, "The model study", written before any run.
     python experiments/model_study.py rule                      # the sampling rule (selection)
     python experiments/model_study.py rule --sample confirmation  # it against the fixed rule
     python experiments/model_study.py score --sample selection  # every run x checkpoint
-    python experiments/model_study.py score --sample confirmation
+    python experiments/model_study.py score --sample confirmation --final-only
     python experiments/model_study.py report                    # the decision by the rules
     python experiments/model_study.py test                      # once, at the end
 
@@ -323,15 +323,20 @@ def _adopt_if_same(tag: dict, scores_fn) -> None:
     old.unlink()
 
 
-def row_stats(base: Runs, new: Runs, fam, map_id, budget: int, key) -> dict:
-    """Speedups over RRT* (all, seen, unseen, maze, hard), per-family success at 5 %."""
+def problem_groups(base: Runs, fam, budget: int) -> dict[str, np.ndarray]:
+    """[B] masks: all, seen and unseen families, mazes, hard problems (RRT*'s median first
+    path past HARD_FIRST iterations, a run without one counting as the budget), unseen hard."""
     unseen = np.isin(fam, ("forest", "maze"))
     hard = np.nanmedian(np.where(np.isfinite(base.first_iter), base.first_iter, budget),
                         axis=0) > HARD_FIRST
-    groups = {"all": np.ones(len(fam), bool), "seen": ~unseen, "unseen": unseen,
-              "maze": fam == "maze", "hard": hard}
+    return {"all": np.ones(len(fam), bool), "seen": ~unseen, "unseen": unseen,
+            "maze": fam == "maze", "hard": hard, "unseen hard": unseen & hard}
+
+
+def row_stats(base: Runs, new: Runs, fam, map_id, budget: int, key) -> dict:
+    """Speedups over RRT* (``problem_groups``), per-family success at 5 % and to a path."""
     out = {}
-    for g, i in groups.items():
+    for g, i in problem_groups(base, fam, budget).items():
         if not i.any():
             continue
         out[g] = dict(
@@ -344,6 +349,10 @@ def row_stats(base: Runs, new: Runs, fam, map_id, budget: int, key) -> dict:
                            for f in dict.fromkeys(fam)}
     out["success_first"] = dict(rrt=float(np.isfinite(base.first_iter).mean()),
                                 new=float(np.isfinite(new.first_iter).mean()))
+    out["success_first_family"] = {
+        f: dict(rrt=float(np.isfinite(base.first_iter[:, fam == f]).mean()),
+                new=float(np.isfinite(new.first_iter[:, fam == f]).mean()))
+        for f in dict.fromkeys(fam)}
     return out
 
 
@@ -437,12 +446,13 @@ def rule_markdown(summ: dict) -> str:
     return "\n".join(md) + "\n"
 
 
-def exports(arm: str, seed: int) -> list[str]:
-    """The run's checkpoints, each exported once with recomputed statistics (as shipped)."""
+def exports(arm: str, seed: int, final_only: bool = False) -> list[str]:
+    """The run's checkpoints at its thirds (or at its full budget only), each exported once
+    with recomputed statistics (as shipped)."""
     run = RUNS / f"{arm}_s{seed}"
-    third = json.loads((run / "config.json").read_text())["run"]["steps"] // 3
+    full = json.loads((run / "config.json").read_text())["run"]["steps"]
     steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir()
-                   if p.name.isdigit() and int(p.name) % third == 0)
+                   if p.name.isdigit() and int(p.name) % (full if final_only else full // 3) == 0)
     specs = []
     for step in steps:
         dest = RUNS / f"{arm}_s{seed}_x{step}"
@@ -466,7 +476,7 @@ def cmd_score(a) -> None:
         for seed in SEEDS:
             if not (RUNS / f"{arm}_s{seed}" / "checkpoints").exists():
                 continue
-            for spec in exports(arm, seed):
+            for spec in exports(arm, seed, a.final_only):
                 new, x = model_runs(spec, a.data, a.sample, cfg, ps)
                 st = row_stats(rrt, new, fam, map_id, cfg.iterations, key)
                 step = int(spec.rsplit("_x", 1)[1])
@@ -588,6 +598,35 @@ def cmd_report(a) -> None:
     print("\n".join(md))
 
 
+def test_goals(pooled: dict, st: dict, maze_connected: float) -> dict:
+    """Issue 38's four goals from the test read's pooled speedups (``shipped`` among them),
+    the shipped model's ``row_stats`` and its maze heuristics' connectivity; each is judged
+    on its point estimate, its interval shown beside it."""
+    share = pooled["unseen near"]["pairs"]["shipped/oracle"]
+    worst = min(st["success_5pct"].items(), key=lambda kv: kv[1]["new"] - kv[1]["rrt"])
+    none = dict(median=None, ci95=(None, None))  # no hard problems in the group
+    hard = pooled.get("unseen hard first", {}).get("speedup", {}).get("shipped", none)
+    hard_all = pooled.get("hard first", {}).get("speedup", {}).get("shipped", none)
+    return dict(
+        share=dict(what="unseen: the gain to 5 % at least 90 % of the oracle's (ratio of log "
+                        "speedups)",
+                   measured=f"{share['log_ratio']:.2f} [{share['log_ci95'][0]:.2f}, "
+                            f"{share['log_ci95'][1]:.2f}]",
+                   met=bool(share["log_ratio"] >= 0.9)),
+        success=dict(what="success at 5 % at the budget at most 2 points below RRT*'s on every "
+                          "family",
+                     measured=f"worst: {worst[0]} {worst[1]['new']:.1%} against "
+                              f"{worst[1]['rrt']:.1%}",
+                     met=all(v["new"] >= v["rrt"] - SUCCESS_TOL  # as rule_ok reads it
+                             for v in st["success_5pct"].values())),
+        hard=dict(what="unseen hard problems (RRT*'s median first path past "
+                       f"{HARD_FIRST}): at least 1.5x to a first path",
+                  measured=f"{_fmt(hard)} (all hard: {_fmt(hard_all)})",
+                  met=bool((hard["median"] or 0) >= 1.5)),
+        maze=dict(what="maze heuristics 4-connected start to goal in at least 60 % of problems",
+                  measured=f"{maze_connected:.1%}", met=bool(maze_connected >= 0.6)))
+
+
 def cmd_test(a) -> None:
     """The test split, read once: the arms ``report`` names (survivors and A), both seeds at
     the full budget, at the rule, beside RRT* and the oracle; speedups per seed and pooled
@@ -618,23 +657,30 @@ def cmd_test(a) -> None:
             per_seed.append(dict(arm=arm, seed=seed, iou=float(x["iou"].mean()),
                                  maze_connected=float(x["connected"][fam == "maze"].mean()),
                                  **row_stats(rrt, new, fam, map_id, cfg.iterations, key)))
-    unseen = np.isin(fam, ("forest", "maze"))
-    hard = np.nanmedian(np.where(np.isfinite(rrt.first_iter), rrt.first_iter, cfg.iterations),
-                        axis=0) > HARD_FIRST
-    groups = {"all": np.ones(len(fam), bool), "seen": ~unseen, "unseen": unseen,
-              "maze": fam == "maze", "hard": hard}
+    # the goals are the shipped model's: if A ships, the checkpoint that stays (docs/model.md)
+    ship = dec["ships"]
+    ship_spec = ("checkpoints/small" if ship == "A" else
+                 str(RUNS / f"{ship}_s{dec['ships_seed']}_x{steps[ship]['steps']}"))
+    shipped, x_ship = model_runs(ship_spec, a.data, name, cfg, ps)
+    groups = problem_groups(rrt, fam, cfg.iterations)
     pooled = {}
     for g, i in groups.items():
+        if not i.any():
+            continue
         for target, it in (("near", lambda r: r.hit_at(1.05)), ("first", lambda r: r.first_iter)):
             news = {arm: np.stack([it(r)[:, i] for r in rs]) for arm, rs in runs.items()}
             news["oracle"] = it(oracle)[None, :, i]
+            news["shipped"] = it(shipped)[None, :, i]
             sp, pairs = stats.seeded_speedups(it(rrt)[:, i], news, cfg.iterations,
                                               np.random.default_rng(0), map_id_B=map_id[i])
             pooled[f"{g} {target}"] = dict(speedup=sp, pairs={f"{x}/{y}": v for (x, y), v
                                                                in pairs.items()})
+    st = row_stats(rrt, shipped, fam, map_id, cfg.iterations, key)
+    goals = test_goals(pooled, st, float(x_ship["connected"][fam == "maze"].mean()))
     summ = to_json(dict(data=a.data, split="test", per_family=a.per_family, problems=len(fam),
                         seeds=EVAL_SEEDS, rule=rule, decision=dec, per_seed=per_seed,
-                        pooled=pooled, machine=machine.one_line()))
+                        pooled=pooled, shipped=dict(spec=ship_spec, **st), goals=goals,
+                        machine=machine.one_line()))
     write_json_atomic(OUT / "test.json", summ)
     md = [f"The test split, read once: {len(fam)} problems ({a.per_family} a family), "
           f"{EVAL_SEEDS} planner seeds, heuristic_prob {rule['heuristic_prob']}, fallback_after "
@@ -655,6 +701,10 @@ def cmd_test(a) -> None:
         vs = "; ".join(f"{y} {p['ratio']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}]"
                        for y in runs if y != "A" and (p := v["pairs"].get(f"A/{y}")))
         md.append(f"| {k} | " + " | ".join(cells) + f" | {vs or '-'} |")
+    md += ["", f"Issue 38's goals, for the shipped model (`{ship_spec}`) at the rule:", "",
+           "| goal | measured | met |", "| --- | --- | --- |"]
+    md += [f"| {g['what']} | {g['measured']} | {'yes' if g['met'] else 'no'} |"
+           for g in goals.values()]
     write_text_atomic(OUT / "test.md", "\n".join(md) + "\n")
     print("\n".join(md))
 
@@ -671,6 +721,9 @@ def main() -> None:
     ru.add_argument("--sample", default="selection", choices=tuple(SAMPLES))
     sc = sub.add_parser("score")
     sc.add_argument("--sample", required=True, choices=tuple(SAMPLES))
+    sc.add_argument("--final-only", action="store_true",
+                    help="only each run's full budget (what the decision reads; the thirds "
+                         "draw the gain against compute)")
     sub.add_parser("report")
     te = sub.add_parser("test")
     te.add_argument("--per-family", type=int, default=128)

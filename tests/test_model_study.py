@@ -269,3 +269,24 @@ def test_chain_cells_counts_the_shortest_free_chain():
     want = np.array([-1 if np.isinf(w) else int(w) for w in want])
     assert (want == -1).sum() >= 1 and (want > 4).sum() >= 4
     np.testing.assert_array_equal(got, want)
+
+
+def test_the_goals_are_judged_at_their_written_thresholds():
+    """test_goals on made-up numbers at and just past each threshold: 90 % of the oracle's log
+    gain, 2 points of success, 1.5x on unseen hard problems, 60 % of maze heuristics."""
+    ms = _study()
+
+    def goals(share, deficit, hard, conn):
+        sp = lambda m: dict(median=m, ci95=(m, m))  # noqa: E731
+        pooled = {"unseen near": dict(pairs={"shipped/oracle": dict(log_ratio=share,
+                                                                   log_ci95=(share, share))}),
+                  "unseen hard first": dict(speedup=dict(shipped=sp(hard))),
+                  "hard first": dict(speedup=dict(shipped=sp(hard)))}
+        st = dict(success_5pct=dict(maze=dict(rrt=0.6, new=0.6 + deficit),
+                                    gaps=dict(rrt=0.9, new=0.95)))
+        return {k: v["met"] for k, v in ms.test_goals(pooled, st, conn).items()}
+
+    assert goals(0.9, -0.02, 1.5, 0.6) == dict(share=True, success=True, hard=True, maze=True)
+    assert goals(0.89, -0.021, 1.49, 0.59) == dict(share=False, success=False, hard=False,
+                                                   maze=False)
+    assert not goals(0.95, 0.0, None, 0.7)["hard"]  # no hard problems: not met
