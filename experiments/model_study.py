@@ -190,8 +190,8 @@ def cmd_plan(a) -> None:
     md += ["", f"Arm E's path term. Its rounds, {PATH_ITERS}: the shortest free chain from start "
            f"disk to goal disk of the {cal['problems']:,} training problems has at most "
            f"{cal['max_cells']} cells (median {cal['median_cells']:.0f}; {cal['no_chain']} with "
-           f"none); {cal['beyond']} need more than {PATH_ITERS} rounds (the term is 0 on them, with no "
-           f"gradient). Its weight, "
+           f"none); {cal['beyond']} need more than {PATH_ITERS} rounds (the term is 0 on "
+           f"them, with no gradient). Its weight, "
            f"{PATH_WEIGHT:g}: at initialisation, on each seed's first batch, G's gradient norm "
            f"of the pixel term is {' / '.join(f'{x:.0f}' for x in cal['pixel_grad_norm'])} and "
            f"of the path term at weight 1 "
@@ -314,9 +314,9 @@ def _adopt_if_same(tag: dict, scores_fn) -> None:
         arrays = {k: z[k] for k in z.files}
     same = all(np.array_equal(np.asarray(getattr(s, k)), arrays[f"x_{k}"]) for k in _SCORES
                if f"x_{k}" in arrays)
-    print(f"{tag['model']}: the cached row without a digest "
-          f"{'scores the same: kept' if same else 'does not score the same to the bit (another model, or this one on other hardware): dropped'}",
-          flush=True)
+    verdict = ("scores the same: kept" if same else "does not score the same to the bit "
+               "(another model, or this one on other hardware): dropped")
+    print(f"{tag['model']}: the cached row without a digest {verdict}", flush=True)
     if same:
         arrays["tag"] = np.array(json.dumps(tag, sort_keys=True, default=str))
         write_npz_atomic(_cache(tag), arrays)
