@@ -16,7 +16,7 @@ RES = HERE / "results"
 # (title, command, table file, figures, what the table shows)
 SECTIONS = [
     ("Does the learned heuristic make RRT* faster? Seen, unseen and MPD families",
-     "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
+     "rgm-jax eval --run checkpoints/small_v2 --data data/small_v2_corridor --split test --mpd "
      "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.45 --out "
      "experiments/results", "eval.md", [],
      "Heuristic quality of the `small` checkpoint and the median speedups of HRRT* over RRT* "
@@ -24,6 +24,26 @@ SECTIONS = [
      "oracle (HRRT* with the ground truth) and Informed RRT*; then every method's wall time "
      "a problem with its heuristic's time counted, beside two methods that learn nothing but "
      "know the map: HRRT* on the corridor computed on the spot and the lattice path."),
+    ("The model study: the arms at equal compute",
+     "python experiments/model_study.py plan", "model_study/arms.md", [],
+     "Issue 38's five recipes (docs/model.md, \"The model study\", holds the rules, written "
+     "before any run): each arm's steps at the compute of v2's 1800, and arm E's calibration."),
+    ("The model study: the sampling rule every arm is scored at",
+     "python experiments/model_study.py rule --checkpoint checkpoints/small_v2",
+     "model_study/rule.md", [],
+     "Chosen on the selection sample with the model shipped then (v2), before any arm was "
+     "scored; `rule_confirmation.md` has it on the confirmation sample."),
+    ("The model study: the decision on validation",
+     "python experiments/model_study.py score --sample selection && python "
+     "experiments/model_study.py score --sample confirmation --final-only && python "
+     "experiments/model_study.py report", "model_study/report.md", [],
+     "Every arm and seed at a third, two thirds and all of the compute; `score_selection.md` "
+     "and `score_confirmation.md` have every row. The arm that ships is `checkpoints/small` "
+     "(v3) since 2026-12-24."),
+    ("The model study: the test split, read once",
+     "python experiments/model_study.py test", "model_study/test.md", [],
+     "The survivors and A, both training seeds, pooled with a bootstrap over seeds, maps and "
+     "runs; issue 38's goals for the model that ships."),
     ("What a perfect heuristic can buy under this sampling rule: the ceiling",
      "python experiments/ceiling.py --data data/small_v2_corridor --split val",
      "ceiling.md", [],
@@ -31,7 +51,7 @@ SECTIONS = [
      "0.3-0.95, on the validation split: how far any heuristic, learned or not, can take "
      "this planner."),
     ("A real MovingAI benchmark map (den312d, 65 x 81, with its scenarios)",
-     "rgm-jax eval --checkpoint checkpoints/small --maps examples/movingai --per-map 32 "
+     "rgm-jax eval --checkpoint checkpoints/small_v2 --maps examples/movingai --per-map 32 "
      "--seeds 8 --out experiments/results/movingai", "movingai/eval.md", [],
      "`examples/movingai/` as downloaded (a Dragon Age: Origins map and its `.scen` file): 32 "
      "scenarios spread over its 29 buckets, the model seeing the map stretched to 64 x 64, "
@@ -65,7 +85,7 @@ SECTIONS = [
      "1.60]). The learned method is again the pick by mean, by a margin within the noise."),
     ("The paper's experiment at 201 x 201: four problems, 120 runs",
      "python experiments/paper_experiment.py --data data/paper_corridor --checkpoint "
-     "small=checkpoints/small --checkpoint paper=checkpoints/paper_small --iterations 10000",
+     "small=checkpoints/small_v2 --checkpoint paper=checkpoints/paper_small --iterations 10000",
      "paper_scale/paper_experiment.md",
      ["paper_scale/paper_experiment_box.png", "paper_scale/paper_experiment_maps.png"],
      "The paper's own experiment at its own scale: planned at 201 x 201, the model shown the "
@@ -74,14 +94,14 @@ SECTIONS = [
      "the same 120 seeds, every run the whole budget (the length at the budget is known)."),
     ("Is the four-map budget enough? RRT* on the four problems",
      "python experiments/paper_experiment.py --data data/paper_corridor --checkpoint "
-     "small=checkpoints/small --rrt-budget 40000", "paper_scale/paper_experiment_budget.md", [],
+     "small=checkpoints/small_v2 --rrt-budget 40000", "paper_scale/paper_experiment_budget.md", [],
      "Measured after the experiment above: on its forest problem RRT* reaches 5 % in only 46 % "
      "of its runs by the 10 000 iterations that validation chose (where forests reach 99 %), "
      "short of the 90 % the experiment asks; 25 000 gets 93 %. The same seeds as the "
      "experiment, so the same runs."),
     ("The forest problem again at 25 000 iterations",
      "python experiments/paper_experiment.py --data data/paper_corridor --checkpoint "
-     "small=checkpoints/small --checkpoint paper=checkpoints/paper_small --families forest "
+     "small=checkpoints/small_v2 --checkpoint paper=checkpoints/paper_small --families forest "
      "--iterations 25000 --out experiments/results/paper_scale/forest_25000",
      "paper_scale/forest_25000/paper_experiment.md", [],
      "The four-map experiment's forest problem with a budget at which RRT* reaches 5 % in at "
@@ -91,7 +111,7 @@ SECTIONS = [
      "sample). Planned 2026-12-21/22 over two sessions, its rows cached in "
      "`results/paper_scale/forest_25000/runs/`."),
     ("The whole 201 x 201 test split: the shipped model",
-     "rgm-jax eval --checkpoint checkpoints/small --data data/paper_corridor --split test "
+     "rgm-jax eval --checkpoint checkpoints/small_v2 --data data/paper_corridor --split test "
      "--per-family 128 --seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 "
      "--heuristic-prob 0.45 --out experiments/results/paper_scale/eval_small",
      "paper_scale/eval_small/eval.md", [],
@@ -110,7 +130,7 @@ SECTIONS = [
      "python experiments/choose_run.py --data data/paper_corridor --split val --per-family 16 "
      "--seeds 2 --iterations 10000 --step 9.42 --goal-radius 4.71 --heuristic-prob 0.45 "
      "--checkpoint runs/paper_small_x600 --checkpoint runs/paper_small_x1200 --checkpoint "
-     "runs/paper_small_x1800 --checkpoint checkpoints/small --out "
+     "runs/paper_small_x1800 --checkpoint checkpoints/small_v2 --out "
      "experiments/results/paper_scale --name choose_paper_201",
      "paper_scale/choose_paper_201.md", [],
      "The run's steps 600, 1200 and 1800 (each exported with recomputed statistics), the "
@@ -134,7 +154,7 @@ SECTIONS = [
      "goals_small.md", [],
      "The issue's goals beside the table above, read from its `eval.json` (nothing rerun)."),
     ("The same model and problems at heuristic_prob 0.3 (the earlier default)",
-     "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
+     "rgm-jax eval --run checkpoints/small_v2 --data data/small_v2_corridor --split test --mpd "
      "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.3 --out "
      "experiments/results/eval_hp030", "eval_hp030/eval.md", [],
      "HRRT* sampling the heuristic with probability 0.3, the value the rule picked on pilot "
@@ -164,7 +184,7 @@ SECTIONS = [
      "ground truth): A per-step BatchNorm statistics (the new default), B A + the 8 "
      "symmetries as augmentation, C A + per-step GRU weights, E A with statistics shared "
      "across steps (as `small_v1`); `small_v1` (the previous shipped model, 5000 steps on 79 "
-     "maps) for reference. A was chosen and trained on (`checkpoints/small/README.md`)."),
+     "maps) for reference. A was chosen and trained on (`checkpoints/small_v2/README.md`)."),
     ("Choosing the checkpoint step on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
      "--per-family 16 --seeds 2 --checkpoint CANDIDATE ... --name checkpoint_step",
@@ -174,7 +194,7 @@ SECTIONS = [
      "here, by planning gain, not by IoU."),
     ("Capacity at equal compute: the `small` preset against a wider generator, on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
-     "--per-family 16 --seeds 2 --heuristic-prob 0.3 --checkpoint checkpoints/small "
+     "--per-family 16 --seeds 2 --heuristic-prob 0.3 --checkpoint checkpoints/small_v2 "
      "--checkpoint CANDIDATE ... --name capacity", "capacity.md", [],
      "Two runs from the same seed on the `small` dataset (corridor ground truth), each on one "
      "core of the 2-core CPU at the same time: `base` the `small` preset (3000 steps), `wide` "
@@ -185,12 +205,12 @@ SECTIONS = [
      "`taskset`). A wide step costs about 1.5x a base one, so base 1500 / "
      "wide 1000 and base 3000 / wide 2000 are pairs at equal compute. Each candidate is a "
      "step exported with statistics recomputed over 64 training batches (`rgm-jax export "
-     "--run RUN --out CANDIDATE --step N --recompute-stats 64`); `checkpoints/small` is "
+     "--run RUN --out CANDIDATE --step N --recompute-stats 64`); `checkpoints/small_v2` is "
      "the shipped model (1800 steps of the `small` preset), for reference. The rule, fixed "
      "before the runs, keeps it: no candidate plans better."),
     ("Ground truth (rrt50 against the corridor) and depth (six residual blocks), on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
-     "--per-family 16 --seeds 2 --heuristic-prob 0.45 --checkpoint checkpoints/small "
+     "--per-family 16 --seeds 2 --heuristic-prob 0.45 --checkpoint checkpoints/small_v2 "
      "--checkpoint CANDIDATE ... --name ground_truth_depth", "ground_truth_depth.md", [],
      "Two runs from the shipped model's seed and settings (`rgm-jax train --preset small "
      "--save-every 300 --set keep=20 --set eval_every=150 --set figure_every=600 --devices 1`, "
@@ -208,7 +228,7 @@ SECTIONS = [
      "numbers are the script's."),
     ("A second seed of both arms, on validation",
      "python experiments/choose_run.py --data data/small_v2_corridor --split val "
-     "--per-family 16 --seeds 2 --heuristic-prob 0.45 --checkpoint checkpoints/small "
+     "--per-family 16 --seeds 2 --heuristic-prob 0.45 --checkpoint checkpoints/small_v2 "
      "--checkpoint checkpoints/small_deep --checkpoint SMALL_SEED1 --checkpoint DEEP_SEED1 "
      "--name seeds", "seeds.md", [],
      "The shipped model's recipe and the deeper one's, each trained again from seed 1 "
@@ -236,10 +256,10 @@ SECTIONS = [
      "The wide run's step 2000 (`wide_2000` of the capacity table) at three heuristic_prob, "
      "on the same problems and seeds as the next table."),
     ("heuristic_prob for the shipped model, on validation, beside the wide one",
-     "python experiments/heuristic_prob.py --checkpoint checkpoints/small --data "
+     "python experiments/heuristic_prob.py --checkpoint checkpoints/small_v2 --data "
      "data/small_v2_corridor --split val --per-family 12 --seeds 4 --probs 0.3,0.45,0.6 "
      "--modes '' --name heuristic_prob_small", "heuristic_prob_small.md", [],
-     "The shipped model (`checkpoints/small`) on the same problems and seeds: the rule now "
+     "The model then shipped (`checkpoints/small_v2`) on the same problems and seeds: the rule now "
      "picks 0.45 for it, where the earlier sweep (pilot A at 600 steps, below) picked 0.3; "
      "the test evaluation's default is 0.45 since."),
     ("The recurrence step by step, eval against train mode",
@@ -263,12 +283,12 @@ SECTIONS = [
      "sampling distributions (`PlannerConfig.heuristic_mode`): the evaluation's are chosen "
      "here."),
     ("The paper's four-map experiment",
-     "python experiments/four_maps.py --checkpoint checkpoints/small --data "
+     "python experiments/four_maps.py --checkpoint checkpoints/small_v2 --data "
      "data/small_v2_corridor --iterations 6000",
      "four_maps.md", ["four_maps.png", "four_maps_box.png"],
      "120 runs per method on one problem from each of four families, from the test split of "
      "the `small` dataset (corridor build; the oracle is the corridor), with the shipped "
-     "model (`checkpoints/small`; until 2026-12-21 this section held `small_v1`'s run)."),
+     "model (`checkpoints/small_v2`; until 2026-12-21 this section held `small_v1`'s run)."),
     ("Ablations at a short budget (the previous data)",
      "python experiments/ablations.py --data data/small_v1 --split test --iterations 4000 "
      "--steps 400 --per-family 8",
@@ -369,15 +389,16 @@ def main() -> None:
         else:
             lines += ["Not run yet.", ""]
         lines += [f"![{fig}](results/{fig})" for fig in figs if (RES / fig).exists()] + [""]
-    ckpt = HERE.parent / "checkpoints" / "small" / "config.json"
+    ckpt = HERE.parent / "checkpoints" / "small_v2" / "config.json"
     if ckpt.exists():
         cfg = json.loads(ckpt.read_text())
         step = max(int(p.name) for p in ckpt.parent.iterdir() if p.name.isdigit())
         lines += ["## The checkpoint these used", "",
-                  f"`checkpoints/small/`: model `{cfg['model']['name']}`, step {step} at batch "
-                  f"{cfg['run']['batch_size']} (`checkpoints/small/README.md` has the command "
-                  "and the choices). Sections that name `small_v1` used the previous model, "
-                  "`checkpoints/small_v1/`.", ""]
+                  f"`checkpoints/small_v2/`: model `{cfg['model']['name']}`, step {step} at batch "
+                  f"{cfg['run']['batch_size']} (`checkpoints/small_v2/README.md` has the command "
+                  "and the choices). Sections that name `small_v1` used the model before it, "
+                  "`checkpoints/small_v1/`. `checkpoints/small` has shipped v3 since 2026-12-24 "
+                  "(the model study, `docs/model.md`); sections that use it say so.", ""]
     (HERE / "RESULTS.md").write_text("\n".join(lines).rstrip() + "\n")
     if (RES / "eval.json").exists():
         write_readme_table(json.loads((RES / "eval.json").read_text()))

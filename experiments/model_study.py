@@ -599,7 +599,7 @@ def cmd_report(a) -> None:
 
 
 def test_goals(pooled: dict, st: dict, maze_connected: float) -> dict:
-    """Issue 38's four goals from the test read's pooled speedups (``shipped`` among them),
+    """Issue 38's four goals from the test read's pooled speedups as JSON (``shipped`` among them),
     the shipped model's ``row_stats`` and its maze heuristics' connectivity; each is judged
     on its point estimate, its interval shown beside it."""
     share = pooled["unseen near"]["pairs"]["shipped/oracle"]
@@ -622,7 +622,7 @@ def test_goals(pooled: dict, st: dict, maze_connected: float) -> dict:
         hard=dict(what="unseen hard problems (RRT*'s median first path past "
                        f"{HARD_FIRST}): at least 1.5x to a first path",
                   measured=f"{_fmt(hard)} (all hard: {_fmt(hard_all)})",
-                  met=bool((hard["median"] or 0) >= 1.5)),
+                  met=bool((hard.get("median") or 0) >= 1.5)),
         maze=dict(what="maze heuristics 4-connected start to goal in at least 60 % of problems",
                   measured=f"{maze_connected:.1%}", met=bool(maze_connected >= 0.6)))
 
@@ -676,7 +676,7 @@ def cmd_test(a) -> None:
             pooled[f"{g} {target}"] = dict(speedup=sp, pairs={f"{x}/{y}": v for (x, y), v
                                                                in pairs.items()})
     st = row_stats(rrt, shipped, fam, map_id, cfg.iterations, key)
-    goals = test_goals(pooled, st, float(x_ship["connected"][fam == "maze"].mean()))
+    goals = test_goals(to_json(pooled), st, float(x_ship["connected"][fam == "maze"].mean()))
     summ = to_json(dict(data=a.data, split="test", per_family=a.per_family, problems=len(fam),
                         seeds=EVAL_SEEDS, rule=rule, decision=dec, per_seed=per_seed,
                         pooled=pooled, shipped=dict(spec=ship_spec, **st), goals=goals,
@@ -717,7 +717,8 @@ def main() -> None:
     tr.add_argument("--arm", required=True, choices=tuple(ARMS))
     tr.add_argument("--seed", type=int, required=True, choices=SEEDS)
     ru = sub.add_parser("rule")
-    ru.add_argument("--checkpoint", default="checkpoints/small")
+    # the rule was chosen with the model shipped then (v2), before any arm was scored
+    ru.add_argument("--checkpoint", default="checkpoints/small_v2")
     ru.add_argument("--sample", default="selection", choices=tuple(SAMPLES))
     sc = sub.add_parser("score")
     sc.add_argument("--sample", required=True, choices=tuple(SAMPLES))
