@@ -44,6 +44,13 @@ SECTIONS = [
      "python experiments/model_study.py test", "model_study/test.md", [],
      "The survivors and A, both training seeds, pooled with a bootstrap over seeds, maps and "
      "runs; issue 38's goals for the model that ships."),
+    ("v3 (`checkpoints/small` since 2026-12-24) at its rule: the same evaluation",
+     "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test --mpd "
+     "../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.6 --fallback-after 500 "
+     "--out experiments/results/eval_v3", "eval_v3/eval.md", [],
+     "The first section's evaluation with the model study's winner at the rule it ships with. "
+     "It ran on another machine than v2's (times compare within a column, not with the first "
+     "section's); the iteration speedups compare across both, at their own rules."),
     ("What a perfect heuristic can buy under this sampling rule: the ceiling",
      "python experiments/ceiling.py --data data/small_v2_corridor --split val",
      "ceiling.md", [],
