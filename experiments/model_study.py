@@ -598,7 +598,7 @@ def cmd_report(a) -> None:
     print("\n".join(md))
 
 
-def test_goals(pooled: dict, st: dict, maze_connected: float) -> dict:
+def issue_goals(pooled: dict, st: dict, maze_connected: float) -> dict:
     """Issue 38's four goals from the test read's pooled speedups as JSON (``shipped`` among them),
     the shipped model's ``row_stats`` and its maze heuristics' connectivity; each is judged
     on its point estimate, its interval shown beside it."""
@@ -676,7 +676,7 @@ def cmd_test(a) -> None:
             pooled[f"{g} {target}"] = dict(speedup=sp, pairs={f"{x}/{y}": v for (x, y), v
                                                                in pairs.items()})
     st = row_stats(rrt, shipped, fam, map_id, cfg.iterations, key)
-    goals = test_goals(to_json(pooled), st, float(x_ship["connected"][fam == "maze"].mean()))
+    goals = issue_goals(to_json(pooled), st, float(x_ship["connected"][fam == "maze"].mean()))
     summ = to_json(dict(data=a.data, split="test", per_family=a.per_family, problems=len(fam),
                         seeds=EVAL_SEEDS, rule=rule, decision=dec, per_seed=per_seed,
                         pooled=pooled, shipped=dict(spec=ship_spec, **st), goals=goals,

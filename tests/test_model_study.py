@@ -272,7 +272,7 @@ def test_chain_cells_counts_the_shortest_free_chain():
 
 
 def test_the_goals_are_judged_at_their_written_thresholds():
-    """test_goals on made-up numbers at and just past each threshold: 90 % of the oracle's log
+    """issue_goals on made-up numbers at and just past each threshold: 90 % of the oracle's log
     gain, 2 points of success, 1.5x on unseen hard problems, 60 % of maze heuristics."""
     ms = _study()
 
@@ -284,7 +284,7 @@ def test_the_goals_are_judged_at_their_written_thresholds():
                   "hard first": dict(speedup=dict(shipped=sp(hard)))}
         st = dict(success_5pct=dict(maze=dict(rrt=0.6, new=0.6 + deficit),
                                     gaps=dict(rrt=0.9, new=0.95)))
-        return {k: v["met"] for k, v in ms.test_goals(pooled, st, conn).items()}
+        return {k: v["met"] for k, v in ms.issue_goals(pooled, st, conn).items()}
 
     assert goals(0.9, -0.02, 1.5, 0.6) == dict(share=True, success=True, hard=True, maze=True)
     assert goals(0.89, -0.021, 1.49, 0.59) == dict(share=False, success=False, hard=False,
