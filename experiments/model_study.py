@@ -18,10 +18,12 @@ decision are in docs/model.md, "The model study", written before any run.
     python experiments/model_study.py report                    # the decision by the rules
     python experiments/model_study.py test                      # once, at the end
 
-Runs go to ``runs/model_study/<arm>_s<seed>`` (gitignored), exports with recomputed BatchNorm
-statistics beside them (``..._x<step>``, as the shipped model was exported); every scored
-row's runs are cached under ``experiments/results/model_study/runs/`` by a hash of what fixes
-them, so a rerun replans nothing it has.
+Runs go to ``runs/model_study/<arm>_s<seed>`` (gitignored, and not kept from one machine to
+the next: the train loop above makes them again, bit for bit on the CPU they were made on),
+exports with recomputed BatchNorm statistics beside them (``..._x<step>``, as the shipped model
+was exported); every scored row's runs are cached under
+``experiments/results/model_study/runs/`` by a hash of what fixes them (the parameters'
+digest among it), so a rerun replans nothing it has.
 """
 
 from __future__ import annotations
