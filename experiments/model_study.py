@@ -17,6 +17,7 @@ decision are in docs/model.md, "The model study", written before any run.
     python experiments/model_study.py score --sample confirmation --final-only
     python experiments/model_study.py report                    # the decision by the rules
     python experiments/model_study.py test                      # once, at the end
+    python experiments/model_study.py pilot --run RUN           # a run outside the study
 
 Runs go to ``runs/model_study/<arm>_s<seed>`` (gitignored, and not kept from one machine to
 the next: the train loop above makes them again, bit for bit on the CPU they were made on),
@@ -711,6 +712,45 @@ def cmd_test(a) -> None:
     print("\n".join(md))
 
 
+def cmd_pilot(a) -> None:
+    """A run outside the study (say, arm E at another path weight), its last checkpoint
+    exported as the arms' are and scored on both validation samples at the rule, beside the
+    arms' rows: for choosing what to try next, never for the study's decision."""
+    run = Path(a.run)
+    step = max(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
+    spec = run.parent / f"{run.name}_x{step}"
+    if not (spec / str(step)).exists():
+        checkpoint.export(run, spec, step, transform=train_loop.recomputed_stats(run, 64))
+    rule = json.loads((OUT / "rule.json").read_text())["rule"]
+    cfg = eval_config(rule)
+    rows = {}
+    for name in SAMPLES:
+        ps, fam = sample(a.data, name)
+        rrt, opt, map_id = baseline(a.data, name, cfg, ps)
+        new, x = model_runs(str(spec), a.data, name, cfg, dataclasses.replace(ps, opt_cost=opt))
+        rows[name] = dict(iou=float(x["iou"].mean()),
+                          maze_connected=float(x["connected"][fam == "maze"].mean()),
+                          **row_stats(rrt, new, fam, map_id, cfg.iterations, jax.random.key(1)))
+    cfg_run = json.loads((run / "config.json").read_text())
+    summ = to_json(dict(run=str(run), step=step, config=cfg_run, rule=rule, rows=rows,
+                        machine=machine.one_line()))
+    write_json_atomic(OUT / f"pilot_{run.name}.json", summ)
+    mc, hc = cfg_run["model"], cfg_run["hyper"]
+    md = [f"A pilot outside the study: `{run}` at step {step} (T = {mc['T']}, adversarial "
+          f"{mc['adversarial']}, path_iters {mc.get('path_iters', 0)}, path_weight "
+          f"{hc.get('path_weight', 0.0)}, seed {cfg_run['run']['seed']}), scored as the arms are "
+          "on both validation samples at the rule (`score_*.md` hold the arms). Not part of the "
+          "decision.", "",
+          "| sample | 5 %, all | 5 %, unseen | 5 %, maze | first, hard | IoU | maze connected |",
+          "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in summ["rows"].items():
+        md.append(f"| {name} | {_fmt(r['all']['near'])} | {_fmt(r['unseen']['near'])} | "
+                  f"{_fmt(r['maze']['near'])} | {_fmt(r['hard']['first'])} | {r['iou']:.3f} | "
+                  f"{r['maze_connected']:.2f} |")
+    write_text_atomic(OUT / f"pilot_{run.name}.md", "\n".join(md) + "\n")
+    print("\n".join(md))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -728,13 +768,15 @@ def main() -> None:
                     help="only each run's full budget (what the decision reads; the thirds "
                          "draw the gain against compute)")
     sub.add_parser("report")
+    pi = sub.add_parser("pilot")
+    pi.add_argument("--run", required=True, help="a training run directory")
     te = sub.add_parser("test")
     te.add_argument("--per-family", type=int, default=128)
-    for p in (pl, tr, ru, sc, te):
+    for p in (pl, tr, ru, sc, te, pi):
         p.add_argument("--data", default=DATA)
     a = ap.parse_args()
     dict(plan=cmd_plan, train=cmd_train, rule=cmd_rule, score=cmd_score, report=cmd_report,
-         test=cmd_test)[a.cmd](a)
+         test=cmd_test, pilot=cmd_pilot)[a.cmd](a)
 
 
 if __name__ == "__main__":
