@@ -48,7 +48,7 @@ SECTIONS = [
      "rgm-jax train --preset small --data data/small_v2_corridor --out runs/pilot_E60 --steps "
      "2340 --set adversarial=false --set path_iters=192 --set path_weight=60 --save-every 2340 "
      "--set eval_every=2340 --set figure_every=2340 --devices 1 && python "
-     "experiments/model_study.py pilot --run runs/pilot_E60", "model_study/pilot_pilot_E60.md",
+     "experiments/model_study.py pilot --run runs/pilot_E60", "model_study/pilot_E60.md",
      [], "One seed, validation, not part of the study's decision: whether a larger path weight "
      "buys maze connectivity (docs/model.md)."),
     ("v3 (`checkpoints/small` since 2026-12-24) at its rule: the same evaluation",

@@ -734,7 +734,8 @@ def cmd_pilot(a) -> None:
     cfg_run = json.loads((run / "config.json").read_text())
     summ = to_json(dict(run=str(run), step=step, config=cfg_run, rule=rule, rows=rows,
                         machine=machine.one_line()))
-    write_json_atomic(OUT / f"pilot_{run.name}.json", summ)
+    stem = f"pilot_{run.name.removeprefix('pilot_')}"
+    write_json_atomic(OUT / f"{stem}.json", summ)
     mc, hc = cfg_run["model"], cfg_run["hyper"]
     md = [f"A pilot outside the study: `{run}` at step {step} (T = {mc['T']}, adversarial "
           f"{mc['adversarial']}, path_iters {mc.get('path_iters', 0)}, path_weight "
@@ -747,7 +748,7 @@ def cmd_pilot(a) -> None:
         md.append(f"| {name} | {_fmt(r['all']['near'])} | {_fmt(r['unseen']['near'])} | "
                   f"{_fmt(r['maze']['near'])} | {_fmt(r['hard']['first'])} | {r['iou']:.3f} | "
                   f"{r['maze_connected']:.2f} |")
-    write_text_atomic(OUT / f"pilot_{run.name}.md", "\n".join(md) + "\n")
+    write_text_atomic(OUT / f"{stem}.md", "\n".join(md) + "\n")
     print("\n".join(md))
 
 
