@@ -456,13 +456,23 @@ def exports(arm: str, seed: int, final_only: bool = False) -> list[str]:
     full = json.loads((run / "config.json").read_text())["run"]["steps"]
     steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir()
                    if p.name.isdigit() and int(p.name) % (full if final_only else full // 3) == 0)
-    specs = []
-    for step in steps:
-        dest = RUNS / f"{arm}_s{seed}_x{step}"
-        if not (dest / str(step)).exists():
-            checkpoint.export(run, dest, step, transform=train_loop.recomputed_stats(run, 64))
-        specs.append(str(dest))
-    return specs
+    return [str(exported(run, step)) for step in steps]
+
+
+def exported(run: Path, step: int) -> Path:
+    """``run``'s checkpoint at ``step`` exported beside it (``<run>_x<step>``) with its
+    BatchNorm statistics recomputed over 64 training batches, as shipped; once."""
+    dest = run.parent / f"{run.name}_x{step}"
+    if not (dest / str(step)).exists():
+        checkpoint.export(run, dest, step, transform=train_loop.recomputed_stats(run, 64))
+    return dest
+
+
+def scored_row(rrt: Runs, new: Runs, x: dict, fam, map_id, budget: int, key) -> dict:
+    """A model's row: its heuristics' mean IoU and maze connectivity, and ``row_stats``."""
+    return dict(iou=float(x["iou"].mean()),
+                maze_connected=float(x["connected"][fam == "maze"].mean()),
+                **row_stats(rrt, new, fam, map_id, budget, key))
 
 
 def cmd_score(a) -> None:
@@ -481,12 +491,9 @@ def cmd_score(a) -> None:
                 continue
             for spec in exports(arm, seed, a.final_only):
                 new, x = model_runs(spec, a.data, a.sample, cfg, ps)
-                st = row_stats(rrt, new, fam, map_id, cfg.iterations, key)
+                st = scored_row(rrt, new, x, fam, map_id, cfg.iterations, key)
                 step = int(spec.rsplit("_x", 1)[1])
-                rows.append(dict(arm=arm, seed=seed, step=step, spec=spec,
-                                 iou=float(x["iou"].mean()),
-                                 maze_connected=float(x["connected"][fam == "maze"].mean()),
-                                 **st))
+                rows.append(dict(arm=arm, seed=seed, step=step, spec=spec, **st))
                 print(arm, seed, step, st["all"]["near"].median, flush=True)
     summ = to_json(dict(sample=a.sample, data=a.data, problems=len(fam), seeds=EVAL_SEEDS,
                         rule=rule, rows=rows, machine=machine.one_line()))
@@ -657,12 +664,12 @@ def cmd_test(a) -> None:
             new, x = model_runs(spec, a.data, name, cfg, ps)
             runs.setdefault(arm, []).append(new)
             extra[(arm, seed)] = x
-            per_seed.append(dict(arm=arm, seed=seed, iou=float(x["iou"].mean()),
-                                 maze_connected=float(x["connected"][fam == "maze"].mean()),
-                                 **row_stats(rrt, new, fam, map_id, cfg.iterations, key)))
-    # the goals are the shipped model's: if A ships, the checkpoint that stays (docs/model.md)
+            per_seed.append(dict(arm=arm, seed=seed,
+                                 **scored_row(rrt, new, x, fam, map_id, cfg.iterations, key)))
+    # the goals are the shipped model's: if A ships, the checkpoint that stays (docs/model.md),
+    # v2, which is checkpoints/small_v2 since C shipped in its place
     ship = dec["ships"]
-    ship_spec = ("checkpoints/small" if ship == "A" else
+    ship_spec = ("checkpoints/small_v2" if ship == "A" else
                  str(RUNS / f"{ship}_s{dec['ships_seed']}_x{steps[ship]['steps']}"))
     shipped, x_ship = model_runs(ship_spec, a.data, name, cfg, ps)
     groups = problem_groups(rrt, fam, cfg.iterations)
@@ -718,9 +725,7 @@ def cmd_pilot(a) -> None:
     arms' rows: for choosing what to try next, never for the study's decision."""
     run = Path(a.run)
     step = max(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
-    spec = run.parent / f"{run.name}_x{step}"
-    if not (spec / str(step)).exists():
-        checkpoint.export(run, spec, step, transform=train_loop.recomputed_stats(run, 64))
+    spec = exported(run, step)
     rule = json.loads((OUT / "rule.json").read_text())["rule"]
     cfg = eval_config(rule)
     rows = {}
@@ -728,9 +733,7 @@ def cmd_pilot(a) -> None:
         ps, fam = sample(a.data, name)
         rrt, opt, map_id = baseline(a.data, name, cfg, ps)
         new, x = model_runs(str(spec), a.data, name, cfg, dataclasses.replace(ps, opt_cost=opt))
-        rows[name] = dict(iou=float(x["iou"].mean()),
-                          maze_connected=float(x["connected"][fam == "maze"].mean()),
-                          **row_stats(rrt, new, fam, map_id, cfg.iterations, jax.random.key(1)))
+        rows[name] = scored_row(rrt, new, x, fam, map_id, cfg.iterations, jax.random.key(1))
     cfg_run = json.loads((run / "config.json").read_text())
     summ = to_json(dict(run=str(run), step=step, config=cfg_run, rule=rule, rows=rows,
                         machine=machine.one_line()))
