@@ -17,15 +17,19 @@ import dataclasses
 import tempfile
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import data, eval_suite, evaluate, infer, train, train_loop  # noqa: E402
+from rgm_jax import data, evaluate, train  # noqa: E402
+from rgm_jax.evaluate import report as eval_report  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic  # noqa: E402
+from rgm_jax.train import infer  # noqa: E402
+from rgm_jax.train import loop as train_loop  # noqa: E402
 
 VARIANTS = {  # name -> (model overrides, hyper overrides, ground truth)
     "small as configured (T=3, D1 + D2, rrt50)": ({}, {}, "rrt50"),
@@ -39,10 +43,7 @@ def corridor_dataset(rrt50_dir: Path, out: Path) -> Path:
     """The rrt50 dataset's maps and problems with the corridor as ground truth (its own build:
     the same seed and problem sampling, so the same maps and starts; a problem rrt50 dropped
     may be kept here)."""
-    import json
-
-    cfg = json.loads((rrt50_dir / "manifest.json").read_text())["config"]
-    base = data.PRESETS[cfg["name"]]
+    base = data.PRESETS[data.open(rrt50_dir).name]
     gt = dataclasses.replace(base.gt, method="corridor")
     data.build(dataclasses.replace(base, name=f"{base.name}-corridor", gt=gt), out,
                progress=False)
@@ -110,8 +111,8 @@ def main() -> None:
         h = r["heuristic"]
         md.append(f"| {name} | {h['iou']:.3f} | {h['safe']:.2f} | {h['connected']:.2f} | "
                   f"{r['safe_and_connected']:.2f} | "
-                  f"{eval_suite.fmt_speedup(r['first_solution_speedup'])} | "
-                  f"{eval_suite.fmt_speedup(r['near_optimal_speedup'])} |")
+                  f"{eval_report.fmt_speedup(r['first_solution_speedup'])} | "
+                  f"{eval_report.fmt_speedup(r['near_optimal_speedup'])} |")
     (out / "ablations.md").write_text("\n".join(md) + "\n")
 
 

@@ -17,14 +17,15 @@ import json
 import time
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import data, ground_truth, machine, maps, problems  # noqa: E402
+from rgm_jax import data, machine  # noqa: E402
+from rgm_jax.data import ground_truth, maps, problems  # noqa: E402
 from rgm_jax.io_utils import write_json_atomic  # noqa: E402
 
 
@@ -99,10 +100,9 @@ def main(argv=None) -> None:
     )
     if a.small_build:
         bt = json.loads((a.small_build / "build_time.json").read_text())
-        man = json.loads((a.small_build / "manifest.json").read_text())
         res["build"].update(
             small_wall_s=bt["wall_s"],
-            small_problems=sum(c["problems"] for f in man["counts"].values() for c in f.values()),
+            small_problems=sum(s.report["problems"] for s in data.open(a.small_build).shards),
         )
     res["machine"] = machine.describe()
     a.out.mkdir(parents=True, exist_ok=True)

@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from rgm_jax import machine  # stdlib only until describe() is called
+from rgm_jax import machine
 
 HERE = Path(__file__).parent
 
@@ -33,8 +33,9 @@ def child(n: int, preset: str, batch: int, steps: int) -> dict:
     import jax
     import numpy as np
 
-    from rgm_jax import distributed, train
+    from rgm_jax import train
     from rgm_jax.planner import PlannerConfig, plan_batch
+    from rgm_jax.train import distributed
 
     assert len(jax.devices()) == n, jax.devices()
     cfg = train.PRESETS[preset]

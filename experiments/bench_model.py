@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rgm_jax import machine  # stdlib only until describe() is called
+from rgm_jax import machine
 
 MARK = "MODEL_BENCH_JSON "  # the child's result line on stdout
 MATMUL_N = 2048

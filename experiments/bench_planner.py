@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # planner_bench/, also under runpy
 
-from rgm_jax.distributed import split_cpu_into_devices  # noqa: E402
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: one XLA CPU device per core, problems sharded
 
@@ -122,7 +122,11 @@ def eval_config_parts(data_dir, *, quick: bool, bar=None) -> dict:
     without the dataset, a note instead of the first."""
     div, _ = cores_used()
     out = dict(buffer_sizes=eval_config.buffer_row(quick=quick, bar=bar, cores=div))
-    if not (Path(data_dir) / "manifest.json").exists():
+    from rgm_jax import data
+
+    try:
+        data.open(data_dir)
+    except FileNotFoundError:
         out["eval_config_note"] = (f"Not measured: no dataset at {data_dir} (build it with "
                                    "`rgm-jax data build --preset small --ground-truth corridor "
                                    f"--out {data_dir}`).")

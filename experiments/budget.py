@@ -18,14 +18,16 @@ import datetime
 import time
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import eval_suite, evaluate, machine, stats  # noqa: E402
+from rgm_jax import evaluate, machine  # noqa: E402
+from rgm_jax.evaluate import stats  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
 from rgm_jax.io_utils import write_json_atomic, write_text_atomic  # noqa: E402
 
 HERE = Path(__file__).parent

@@ -24,16 +24,18 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import eval_suite, evaluate, stats  # noqa: E402
+from rgm_jax import evaluate  # noqa: E402
+from rgm_jax.evaluate import stats  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
+from rgm_jax.evaluate.results import SetResult  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
-from rgm_jax.results import SetResult  # noqa: E402
 
 SUCCESS_TOL = 0.02  # the rule above: success at 5 % at most this far below RRT*'s
 

@@ -20,16 +20,19 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, machine  # noqa: E402
+from rgm_jax import evaluate, machine  # noqa: E402
+from rgm_jax.evaluate import report as eval_report  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
+from rgm_jax.evaluate.results import ProblemSet  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
-from rgm_jax.results import ProblemSet  # noqa: E402
+from rgm_jax.train import checkpoint  # noqa: E402
 
 
 def main() -> None:
@@ -103,7 +106,7 @@ def main() -> None:
 
 def markdown(summ: dict) -> str:
     n = summ["problems"]
-    f = eval_suite.fmt_speedup
+    f = eval_report.fmt_speedup
     md = [f"{summ['split']} split of `{summ['data']}`: {n['all']} problems ({n['seen']} seen, "
           f"{n['unseen']} unseen, {n['maze']} mazes), {summ['seeds']} seeds, "
           f"{summ['iterations']} iterations, heuristic_prob {summ['heuristic_prob']}; RRT* "

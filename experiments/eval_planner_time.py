@@ -37,8 +37,10 @@ def write_inputs(data: str, per_family: int, checkpoint: str, out: Path) -> dict
     """The validation problems of every family with optima, oracle and the model's output."""
     import jax
 
-    from rgm_jax import checkpoint as ckpt
-    from rgm_jax import eval_suite, evaluate, infer
+    from rgm_jax import encodings, evaluate
+    from rgm_jax.evaluate import suite as eval_suite
+    from rgm_jax.train import checkpoint as ckpt
+    from rgm_jax.train import infer
 
     state, meta = ckpt.load(checkpoint)
     sets = eval_suite.dataset_sets(data, per_family, "val")
@@ -47,7 +49,7 @@ def write_inputs(data: str, per_family: int, checkpoint: str, out: Path) -> dict
     for fam, ps in sets.items():
         occ = np.asarray(ps.occ, bool)
         scale = s / occ.shape[-1]
-        h = infer.predict(state, infer.model_maps(occ, s), ps.start * scale, ps.goal * scale,
+        h = infer.predict(state, encodings.model_maps(occ, s), ps.start * scale, ps.goal * scale,
                           jax.random.key(0), disk_radius=ckpt.disk_radius(meta))[-1]
         arrays |= {f"{fam}/occ": occ, f"{fam}/start": ps.start, f"{fam}/goal": ps.goal,
                    f"{fam}/oracle": ps.oracle, f"{fam}/model": h,
@@ -60,7 +62,7 @@ def write_inputs(data: str, per_family: int, checkpoint: str, out: Path) -> dict
 def worker(inputs: str, out: str, full_runs: bool = False) -> None:
     """Every method on every family with the ``rgm_jax`` on ``sys.path``; writes JSON.
     ``full_runs``: runs make the whole budget (new code only: the prefix change alone)."""
-    from rgm_jax.distributed import split_cpu_into_devices
+    from rgm_jax.machine import split_cpu_into_devices
 
     split_cpu_into_devices()
     import dataclasses

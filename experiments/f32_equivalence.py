@@ -23,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from rgm_jax import machine  # stdlib only until describe() is called
+from rgm_jax import machine
 
 HERE = Path(__file__).parent
 CONFIGS = {  # name -> extra XLA flags
@@ -39,7 +39,8 @@ def _worker() -> dict:
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    from rgm_jax import distributed, train
+    from rgm_jax import train
+    from rgm_jax.train import distributed
 
     cfg, B = train.PRESETS["tiny"], 8
     rng = np.random.default_rng(0)  # the batch of tests/test_sharded.py

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()
 
@@ -20,7 +20,8 @@ import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import geometry, ground_truth, maps, problems, viz  # noqa: E402
+from rgm_jax import geometry, viz  # noqa: E402
+from rgm_jax.data import ground_truth, maps, problems  # noqa: E402
 
 
 def main(argv=None) -> None:

@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from rgm_jax import maps, problems  # noqa: E402
+from rgm_jax.data import maps, problems
 
 
 def measure(family: str, n_keys: int) -> dict:

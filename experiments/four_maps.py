@@ -19,16 +19,18 @@ import argparse
 import datetime
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, machine, viz  # noqa: E402
+from rgm_jax import evaluate, machine, viz  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
+from rgm_jax.evaluate.results import ProblemSet  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic  # noqa: E402
-from rgm_jax.results import ProblemSet  # noqa: E402
+from rgm_jax.train import checkpoint  # noqa: E402
 
 FAMILIES = ("bugtrap", "gaps", "forest", "maze")
 # (name in four_maps.json, the runs' [S, B] array)

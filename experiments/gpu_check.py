@@ -143,6 +143,7 @@ def conv_forms_part(p: dict) -> dict:
     import numpy as np
 
     from rgm_jax import train
+    from rgm_jax.train.config import D_CONVS, G_CONVS, THIN_CONVS
 
     out = {}
     for name in p["presets"]:
@@ -152,8 +153,8 @@ def conv_forms_part(p: dict) -> dict:
         runs = {}
         configs = {"shipped": cfg}
         others = {field: next(f for f in forms if f != getattr(cfg, field))
-                  for field, forms in (("d_conv", train.D_CONVS), ("g_conv", train.G_CONVS),
-                                       ("thin_conv", train.THIN_CONVS))}
+                  for field, forms in (("d_conv", D_CONVS), ("g_conv", G_CONVS),
+                                       ("thin_conv", THIN_CONVS))}
         if p.get("forms_together"):
             configs[", ".join(f"{k}={v}" for k, v in others.items())] = dataclasses.replace(
                 cfg, **others)

@@ -20,16 +20,19 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate  # noqa: E402
+from rgm_jax import evaluate  # noqa: E402
+from rgm_jax.evaluate import report as eval_report  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
+from rgm_jax.evaluate.results import ProblemSet  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
-from rgm_jax.results import ProblemSet  # noqa: E402
+from rgm_jax.train import checkpoint  # noqa: E402
 
 
 def main() -> None:
@@ -121,8 +124,8 @@ def markdown(summ: dict) -> str:
           "| heuristic_prob | first-solution speedup | within-5 % speedup | success first | "
           "success 5 % |", "| --- | --- | --- | --- | --- |"]
     for p, r in sw.items():
-        md.append(f"| {p} | {eval_suite.fmt_speedup(r['first_solution_speedup'])} | "
-                  f"{eval_suite.fmt_speedup(r['near_optimal_speedup'])} | "
+        md.append(f"| {p} | {eval_report.fmt_speedup(r['first_solution_speedup'])} | "
+                  f"{eval_report.fmt_speedup(r['near_optimal_speedup'])} | "
                   f"{r['first_solution_speedup']['success_new']:.1%} | "
                   f"{r['near_optimal_speedup']['success_new']:.1%} |")
     return "\n".join(md) + "\n"

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rgm_jax import data, machine, train, train_loop
+from rgm_jax import data, machine, train
 from rgm_jax.io_utils import write_json_atomic
+from rgm_jax.train import loop as train_loop
 
 # name -> (saturating, Hyper overrides)
 VARIANTS = {
@@ -53,11 +54,10 @@ def main() -> None:
     run = dataclasses.replace(train_loop.RUN_PRESETS["small"], steps=a.steps,
                               eval_every=a.eval_every, save_every=a.steps,
                               figure_every=a.steps)
-    man = json.loads((Path(a.data) / "manifest.json").read_text())
-    fams = tuple(man["config"]["split"]["train"])
+    ds = data.open(a.data)
     # what the training monitor scores on
-    held_out = "val" if any(s["split"] == "val" for s in man["shards"]) else "test"
-    floor = all_free_iou(data.load(a.data, held_out, families=fams), run.eval_problems)
+    held_out = "val" if "val" in ds.splits else "test"
+    floor = all_free_iou(ds.load(held_out, families=ds.train_families), run.eval_problems)
     rows = {}
     for name, (sat, over) in VARIANTS.items():
         model = dataclasses.replace(base, saturating=sat)

@@ -427,7 +427,7 @@ LABELS = {"seen": "seen families", "unseen": "unseen families", "mpd": "MPD (nev
 def readme_table(ev: dict) -> str:
     """The README's headline table: per group, what it rests on and HRRT*'s speedups beside
     the oracle's, success at the budget, and the heuristic's quality."""
-    from rgm_jax.eval_suite import fmt_ratio_of_means, fmt_speedup
+    from rgm_jax.evaluate.report import fmt_ratio_of_means, fmt_speedup
 
     rows = ["| group | maps | problems | runs | HRRT* first solution | HRRT* within 5 % | "
             "HRRT* within 5 %, ratio of means | oracle first | oracle within 5 % | "
@@ -458,7 +458,7 @@ def readme_wall_table(ev: dict) -> str:
     """The README's wall-time headline: per method and group, milliseconds a problem to
     within 5 % (mean [95 %], the heuristic's time included) with success at 5 %, and to a
     first path (mean)."""
-    from rgm_jax.eval_suite import METHOD_LABELS, fmt_estimate
+    from rgm_jax.evaluate.report import METHOD_LABELS, fmt_estimate
 
     groups = [(g, label) for g, label in LABELS.items() if g in ev["groups"]]
     head = " | ".join(f"{label}: {ev['groups'][g]['problems']} problems, "

@@ -36,7 +36,7 @@ import json
 import sys
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 if "train" not in sys.argv[1:2]:
     split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
@@ -45,9 +45,13 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, machine, train, train_loop  # noqa: E402
-from rgm_jax.io_utils import to_json, write_json_atomic, write_npz_atomic, write_text_atomic  # noqa: E402
-from rgm_jax.results import ProblemSet, Runs  # noqa: E402
+from rgm_jax import evaluate, machine, train
+from rgm_jax.evaluate import report as eval_report
+from rgm_jax.evaluate import suite as eval_suite
+from rgm_jax.evaluate.results import ProblemSet, Runs
+from rgm_jax.io_utils import to_json, write_json_atomic, write_npz_atomic, write_text_atomic
+from rgm_jax.train import checkpoint
+from rgm_jax.train import loop as train_loop
 
 DATA = "data/small_v2_corridor"
 RUNS = Path("runs/model_study")
@@ -146,7 +150,7 @@ def calibrate(data_dir: str) -> dict:
     the norm of G's gradient of the pixel term (at its weight) and of the path term at weight
     1 (``PATH_WEIGHT`` is their ratio, rounded)."""
     from rgm_jax import data as data_lib
-    from rgm_jax.infer import state_images
+    from rgm_jax.encodings import state_images
 
     d = data_lib.load(data_dir, "train")
     r = train_loop.RunConfig().disk_radius
@@ -426,7 +430,7 @@ def cmd_rule(a) -> None:
 
 
 def _fmt(sp) -> str:
-    return eval_suite.fmt_speedup(sp)
+    return eval_report.fmt_speedup(sp)
 
 
 def rule_markdown(summ: dict) -> str:
@@ -641,7 +645,7 @@ def cmd_test(a) -> None:
     """The test split, read once: the arms ``report`` names (survivors and A), both seeds at
     the full budget, at the rule, beside RRT* and the oracle; speedups per seed and pooled
     over seeds (three-level bootstrap), A against each, and the goals for the arm that ships."""
-    from rgm_jax import stats
+    from rgm_jax.evaluate import stats
 
     rule = json.loads((OUT / "rule.json").read_text())["rule"]
     dec = json.loads((OUT / "report.json").read_text())["decision"]

@@ -52,7 +52,8 @@ def main(argv=None) -> None:
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(a.coordinator, num_processes=a.processes, process_id=a.id)
 
-    from rgm_jax import distributed, train
+    from rgm_jax import train
+    from rgm_jax.train import distributed
 
     cfg = train.PRESETS[a.preset]
     mesh = distributed.data_mesh()  # every process's devices

@@ -11,7 +11,7 @@ the initial and the optimal path. Here, on the 201 x 201 test split of a ``paper
   heuristic has work to do (``four_maps.pick``, the 64 x 64 experiment's rule).
 - The methods, the same ``--runs`` seeds for each: RRT*; Informed RRT*; for every
   ``--checkpoint``, HRRT* with the model's heuristic (the map coarsened to its input with
-  ``infer.model_maps``, its output resized back by the planner) at the paper's P_h and at
+  ``encodings.model_maps``, its output resized back by the planner) at the paper's P_h and at
   ``--heuristic-prob`` (the value chosen on validation); HRRT* with the near-optimal corridor
   computed at 201 (``geometry.corridor``); HRRT* with the dataset's ground truth, the same
   corridor at 64 x 64 resized back (the oracle after the round trip the model's output makes).
@@ -45,21 +45,18 @@ import hashlib
 import time
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, machine, viz  # noqa: E402
-from rgm_jax.io_utils import (  # noqa: E402
-    to_json,
-    write_json_atomic,
-    write_npz_atomic,
-    write_text_atomic,
-)
-from rgm_jax.results import Runs  # noqa: E402
+from rgm_jax import evaluate, machine, viz  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
+from rgm_jax.evaluate.results import Runs  # noqa: E402
+from rgm_jax.io_utils import to_json, write_json_atomic, write_npz_atomic, write_text_atomic  # noqa: E402
+from rgm_jax.train import checkpoint  # noqa: E402
 
 FAMILIES = ("bugtrap", "gaps", "forest", "maze")
 PAPER_PROB = 0.6  # the paper's P_h = 0.4 is the probability of a uniform sample
@@ -183,7 +180,7 @@ def main() -> None:
     for spec in a.checkpoint:
         name, _, path = spec.partition("=")
         state, meta = checkpoint.load_spec(path)
-        h = evaluate._model_heuristic(state, occ, start, goal, k_pred,
+        h = evaluate.model_heuristic(state, occ, start, goal, k_pred,
                                       checkpoint.disk_radius(meta))[-1]
         heuristics[name] = dict(path=path, step=meta["step"], h=h)
         rows += [(f"HRRT* {name} P_h 0.4", "hrrt_star", h, PAPER_PROB)]

@@ -26,9 +26,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import checkpoint, data, eval_suite, evaluate, infer, machine, train
+from rgm_jax import data, encodings, evaluate, machine, train
+from rgm_jax.evaluate import suite as eval_suite
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic
 from rgm_jax.models import sample_noise
+from rgm_jax.train import checkpoint, infer
 
 
 @jax.jit
@@ -67,7 +69,7 @@ def run_checkpoint(path: str, sets: dict, extra: int, batch: int, key, recompute
     cfg, radius = state.config, checkpoint.disk_radius(meta)
     s = cfg.size
     names = list(sets)
-    occ = np.concatenate([infer.model_maps(sets[f].occ, s) for f in names])
+    occ = np.concatenate([encodings.model_maps(sets[f].occ, s) for f in names])
     scale = np.concatenate([np.full(len(sets[f]), s / sets[f].occ.shape[-1]) for f in names])
     st = np.concatenate([sets[f].start for f in names]) * scale[:, None]
     gl = np.concatenate([sets[f].goal for f in names]) * scale[:, None]
@@ -80,7 +82,7 @@ def run_checkpoint(path: str, sets: dict, extra: int, batch: int, key, recompute
     h_tr = []
     for i in range(0, len(occ), batch):
         sl = slice(i, i + batch)
-        q = infer.state_images(st[sl], gl[sl], s, radius)
+        q = encodings.state_images(st[sl], gl[sl], s, radius)
         m = occ[sl, ..., None].astype(np.float32)
         h_tr.append(np.asarray(_train_mode(state, m, q, jax.random.fold_in(key, i)))[..., 0])
     h_tr = np.concatenate(h_tr, axis=1)

@@ -29,16 +29,19 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from rgm_jax.distributed import split_cpu_into_devices
+from rgm_jax.machine import split_cpu_into_devices
 
 split_cpu_into_devices()  # before jax loads: plan_batch shards the problems over every core
 
 import numpy as np  # noqa: E402
 
-from rgm_jax import checkpoint, eval_suite, evaluate, infer, machine  # noqa: E402
+from rgm_jax import encodings, evaluate, machine  # noqa: E402
+from rgm_jax.evaluate import report as eval_report  # noqa: E402
+from rgm_jax.evaluate import suite as eval_suite  # noqa: E402
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic  # noqa: E402
+from rgm_jax.train import checkpoint  # noqa: E402
 
-USER_METHODS = [m for m in eval_suite.METHOD_LABELS if m != "hrrt_star_oracle"]
+USER_METHODS = [m for m in eval_report.METHOD_LABELS if m != "hrrt_star_oracle"]
 
 
 def scaled(s, k: int):
@@ -76,8 +79,8 @@ def main() -> None:
     for k in (int(x) for x in a.scales.split(",")):
         sk = {n: scaled(s, k) for n, s in sets.items()}
         for n, s in sk.items():  # the model sees the same maps at every scale
-            if not np.array_equal(infer.model_maps(s.occ, size),
-                                  infer.model_maps(sets[n].occ, size)):
+            if not np.array_equal(encodings.model_maps(s.occ, size),
+                                  encodings.model_maps(sets[n].occ, size)):
                 raise SystemExit(f"{n}: the model's input changes at scale {k}")
         cfg = dataclasses.replace(base, step=base.step * k, goal_radius=base.goal_radius * k)
         summ, _ = eval_suite.run(state, sk, cfg, disk_radius=checkpoint.disk_radius(meta),
@@ -106,7 +109,7 @@ def main() -> None:
 
 
 def markdown(summ: dict) -> str:
-    lab = eval_suite.METHOD_LABELS
+    lab = eval_report.METHOD_LABELS
     shown = USER_METHODS
     skip = (f" (after the first {summ['skip']} of each family, one a map: other maps)"
             if summ.get("skip") else "")
@@ -129,7 +132,7 @@ def markdown(summ: dict) -> str:
             pick = evaluate.fastest(wt, USER_METHODS)
             cells = []
             for m in shown:
-                e = eval_suite.fmt_estimate(wt[m]["near_optimal"]) if m in wt else "n/a"
+                e = eval_report.fmt_estimate(wt[m]["near_optimal"]) if m in wt else "n/a"
                 cells.append(f"**{e}**" if m == pick else e)
             md.append(f"| x{k} ({sc['shape'][0]} x {sc['shape'][1]}) | {g} | {r['problems']} "
                       f"| " + " | ".join(cells) + f" | {r['learned_wins_near_optimal']:.2f} |")
@@ -144,7 +147,7 @@ def markdown(summ: dict) -> str:
         for g, r in sc["groups"].items():
             vs = r["learned_vs_best_classical"]
             md.append(f"| x{k} | {g} | {lab[r['best_classical']]} | " + " | ".join(
-                f"{eval_suite.fmt_speedup(vs[m])} / {eval_suite.fmt_ratio_of_means(vs[m])}"
+                f"{eval_report.fmt_speedup(vs[m])} / {eval_report.fmt_ratio_of_means(vs[m])}"
                 for m in learned) + " |")
     md += ["", "Success at 5 % (share of runs) per method, and the learned wins by family:", "",
            "| scale | family | " + " | ".join(lab[m] for m in shown) + " | learned wins |",

@@ -19,7 +19,7 @@ def _point(text: str) -> tuple[float, float]:
 
 
 def _load_heuristic(path: str) -> np.ndarray:
-    from rgm_jax import mapio
+    from rgm_jax.data import mapio
 
     p = Path(path)
     if not p.is_file():
@@ -39,7 +39,7 @@ def _load_heuristic(path: str) -> np.ndarray:
 def _model_heuristic(run: str, occ: np.ndarray, start, goal, seed: int) -> np.ndarray:
     import jax
 
-    from rgm_jax import checkpoint, infer
+    from rgm_jax.train import checkpoint, infer
 
     state, meta = checkpoint.load(run)
     radius = checkpoint.disk_radius(meta)
@@ -50,7 +50,7 @@ def _model_heuristic(run: str, occ: np.ndarray, start, goal, seed: int) -> np.nd
 def cmd_heuristic(a: argparse.Namespace) -> int:
     from PIL import Image
 
-    from rgm_jax import mapio
+    from rgm_jax.data import mapio
 
     occ = mapio.load_map(a.map)
     h = _model_heuristic(a.run, occ, a.start, a.goal, a.seed)
@@ -68,7 +68,8 @@ def cmd_heuristic(a: argparse.Namespace) -> int:
 def cmd_plan(a: argparse.Namespace) -> int:
     import jax
 
-    from rgm_jax import geometry, mapio, viz
+    from rgm_jax import geometry, viz
+    from rgm_jax.data import mapio
     from rgm_jax.io_utils import write_json_atomic
     from rgm_jax.planner import PlannerConfig, plan
 
@@ -126,7 +127,7 @@ def cmd_demo(a: argparse.Namespace) -> int:
     import dataclasses
 
     from rgm_jax import demo
-    from rgm_jax.eval_suite import fmt_speedup
+    from rgm_jax.evaluate.report import fmt_speedup
 
     if a.train and a.checkpoint:
         raise ValueError("pass --train or --checkpoint, not both")
@@ -175,13 +176,13 @@ def cmd_data_build(a: argparse.Namespace) -> int:
     if a.ground_truth is not None:
         cfg = dataclasses.replace(cfg, gt=dataclasses.replace(cfg.gt, method=a.ground_truth))
     t0 = time.perf_counter()
-    man = data.build(cfg, a.out)
+    ds = data.build(cfg, a.out)
     # Beside the manifest, not in it: a resumed build takes another time for the same data.
     write_json_atomic(Path(a.out) / "build_time.json",
                       dict(wall_s=time.perf_counter() - t0, preset=cfg.name))
-    kept = sum(c["kept"] for f in man["counts"].values() for c in f.values())
-    dropped = sum(c["dropped"] for f in man["counts"].values() for c in f.values())
-    print(f"dataset {cfg.name}: {kept} problems in {len(man['shards'])} shards "
+    kept = sum(s.report["kept"] for s in ds.shards)
+    dropped = sum(s.report["dropped"] for s in ds.shards)
+    print(f"dataset {cfg.name}: {kept} problems in {len(ds.shards)} shards "
           f"({dropped} dropped: ground truth failed); wrote {a.out}/manifest.json")
     return 0
 
@@ -216,7 +217,8 @@ def resolve_train_config(preset: str, sets: list[tuple[str, object]], **run_over
     whichever of the three has a field NAME, then the explicit run flags."""
     import dataclasses
 
-    from rgm_jax import train, train_loop
+    from rgm_jax import train
+    from rgm_jax.train import loop as train_loop
 
     parts = {"run": train_loop.RUN_PRESETS[preset], "model": train.PRESETS[preset],
              "hyper": train.HYPER_PRESETS[preset]}
@@ -231,7 +233,7 @@ def resolve_train_config(preset: str, sets: list[tuple[str, object]], **run_over
 
 
 def cmd_train(a: argparse.Namespace) -> int:
-    from rgm_jax import train_loop
+    from rgm_jax.train import loop as train_loop
 
     run, model, hyper = resolve_train_config(
         a.preset, a.set or [], steps=a.steps, batch_size=a.batch_size, seed=a.seed,
@@ -261,7 +263,8 @@ def _default_devices(batch_size: int) -> int:
 
 
 def cmd_export(a: argparse.Namespace) -> int:
-    from rgm_jax import checkpoint, train_loop
+    from rgm_jax.train import checkpoint
+    from rgm_jax.train import loop as train_loop
 
     tf = train_loop.recomputed_stats(a.run, a.recompute_stats) if a.recompute_stats else None
     dest = checkpoint.export(a.run, a.out, a.step, transform=tf)
@@ -276,25 +279,28 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     import jax
 
-    from rgm_jax import checkpoint, eval_suite, evaluate, machine
+    from rgm_jax import evaluate, machine
+    from rgm_jax.evaluate import report as eval_report
+    from rgm_jax.evaluate import suite as eval_suite
     from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic
+    from rgm_jax.train import checkpoint
 
     t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
     given = {k: v for k, v in (("step", a.step), ("goal_radius", a.goal_radius),
                                ("fallback_after", a.fallback_after)) if v is not None}
+    if a.full_runs:
+        given["stop_at_target"] = None
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
                               heuristic_prob=a.heuristic_prob, heuristic_mode=a.heuristic_mode,
-                              ompl_problems=a.ompl_problems,
-                              stop_at_target=None if a.full_runs else 1.05, **given)
+                              ompl_problems=a.ompl_problems, **given)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
         gt = None  # the MPD oracle is built as the dataset's ground truth, where one is given
         if a.data:
-            from rgm_jax.ground_truth import GroundTruthConfig
+            from rgm_jax import data
 
-            man = json.loads((Path(a.data) / "manifest.json").read_text())
-            gt = GroundTruthConfig(**man["config"]["gt"])
+            gt = data.open(a.data).ground_truth
         sets |= eval_suite.mpd_sets(a.mpd, a.per_family, jax.random.key(a.seed),
                                     state.config.size, gt)
     if a.maps:
@@ -310,7 +316,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
                         machine=machine.describe(), wall_s=time.perf_counter() - t0)
     out = Path(a.out)
     write_json_atomic(out / "eval.json", to_json(summ))
-    write_text_atomic(out / "eval.md", eval_suite.markdown(summ))
+    write_text_atomic(out / "eval.md", eval_report.markdown(summ))
     from rgm_jax import viz
 
     viz.save_speedup_boxes(out / "eval_speedups.png",
@@ -318,8 +324,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
                            title=f"{meta['model']['name']} step {meta['step']}: HRRT* vs RRT*")
     for g, r in summ.groups.items():
         print(f"{g}: HRRT* / RRT* iterations, first solution "
-              f"x{eval_suite.fmt_speedup(r.first_solution_speedup)}, within 5 % "
-              f"x{eval_suite.fmt_speedup(r.near_optimal_speedup)}; safe and connected "
+              f"x{eval_report.fmt_speedup(r.first_solution_speedup)}, within 5 % "
+              f"x{eval_report.fmt_speedup(r.near_optimal_speedup)}; safe and connected "
               f"{r.heuristic.safe_and_connected:.2f}")
     print(f"wrote {out}/eval.json, eval.md and eval_speedups.png")
     return 0
@@ -338,7 +344,12 @@ DATA_PRESETS = ("tiny", "small_v1", "small", "paper")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from rgm_jax.planner.config import ALGORITHMS
+    # Defaults come from the configs the flags fill (one source of truth; tests/test_cli_and_maps
+    # checks that a command given no optional flag builds the config's defaults).
+    from rgm_jax.evaluate.config import EvalConfig
+    from rgm_jax.planner.config import ALGORITHMS, PlannerConfig
+
+    P, E = PlannerConfig(), EvalConfig()
 
     p = _Parser(prog="rgm-jax", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -352,12 +363,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "its model (implies hrrt_star)")
     pl.add_argument("--out", required=True)
     pl.add_argument("--algorithm", choices=ALGORITHMS)
-    pl.add_argument("--iterations", type=int, default=5000)
-    pl.add_argument("--step", type=float, default=5.0)
-    pl.add_argument("--goal-radius", type=float, default=1.5)
-    pl.add_argument("--heuristic-prob", type=float, default=0.6)
+    pl.add_argument("--iterations", type=int, default=P.iterations)
+    pl.add_argument("--step", type=float, default=P.step)
+    pl.add_argument("--goal-radius", type=float, default=P.goal_radius)
+    pl.add_argument("--heuristic-prob", type=float, default=P.heuristic_prob)
     pl.add_argument("--max-nodes", type=int, help="default: iterations + 1 (never full)")
-    pl.add_argument("--record-every", type=int, default=100)
+    pl.add_argument("--record-every", type=int, default=P.record_every)
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--optimal", action="store_true",
                     help="also compute the exact optimal cost (visibility graph)")
@@ -428,25 +439,25 @@ def build_parser() -> argparse.ArgumentParser:
                     help="--maps: leave out bad entries (named in a warning) instead of stopping")
     ev.add_argument("--out", required=True)
     ev.add_argument("--per-family", type=int, default=32)
-    ev.add_argument("--seeds", type=int, default=8)
-    ev.add_argument("--iterations", type=int, default=6000,
+    ev.add_argument("--seeds", type=int, default=E.seeds)
+    ev.add_argument("--iterations", type=int, default=E.iterations,
                     help="planning budget (chosen on validation: experiments/budget.py)")
     ev.add_argument("--step", type=float,
                     help="the planner's step in cells (default: EvalConfig's, for 64 x 64 "
                          "maps; scale it with the map, 9.42 at 201)")
     ev.add_argument("--goal-radius", type=float,
                     help="nodes this close try to join the goal (default: EvalConfig's)")
-    ev.add_argument("--heuristic-prob", type=float, default=0.45,
+    ev.add_argument("--heuristic-prob", type=float, default=E.heuristic_prob,
                     help="HRRT*'s probability of a heuristic sample (chosen on validation)")
-    ev.add_argument("--heuristic-mode", default="proportional",
+    ev.add_argument("--heuristic-mode", default=E.heuristic_mode,
                     choices=("proportional", "free", "threshold"),
                     help="HRRT*'s sampling distribution (PlannerConfig.heuristic_mode)")
     ev.add_argument("--fallback-after", type=int,
                     help="HRRT* without a path by this iteration stops sampling the heuristic "
                          "for the rest of the run (PlannerConfig.fallback_after; default: "
                          "EvalConfig's, never)")
-    ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--ompl-problems", type=int, default=4,
+    ev.add_argument("--seed", type=int, default=E.seed)
+    ev.add_argument("--ompl-problems", type=int, default=E.ompl_problems,
                     help="problems per set also run with OMPL's RRTstar (0: none)")
     ev.add_argument("--full-runs", action="store_true",
                     help="every run makes the whole budget (default: a run stops within 5 %% "
@@ -483,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rgm_jax.distributed import split_cpu_into_devices
+    from rgm_jax.machine import split_cpu_into_devices
 
     split_cpu_into_devices()  # before jax loads: plan_batch then shards over every core
     args = build_parser().parse_args(argv)

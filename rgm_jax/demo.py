@@ -20,9 +20,12 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from rgm_jax import data, eval_suite, evaluate, machine, maps
+from rgm_jax import data, evaluate, machine
+from rgm_jax.data import maps
+from rgm_jax.evaluate import report as eval_report
+from rgm_jax.evaluate import suite as eval_suite
+from rgm_jax.evaluate.results import SetResult
 from rgm_jax.io_utils import to_json, write_json_atomic, write_text_atomic
-from rgm_jax.results import SetResult
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "small"
 METHODS = ("rrt_star", "hrrt_star", "hrrt_star_oracle")
@@ -73,7 +76,8 @@ def dataset_config(train: bool, preset: str = "small") -> data.DatasetConfig:
 
 
 def _train(data_dir: Path, out: Path, cfg: DemoConfig, progress: bool):
-    from rgm_jax import train, train_loop
+    from rgm_jax import train
+    from rgm_jax.train import loop as train_loop
 
     steps = cfg.train_steps
     run = dataclasses.replace(train_loop.RUN_PRESETS[cfg.preset], steps=steps, seed=cfg.seed,
@@ -90,8 +94,8 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     """Run the demo into ``out`` (created; its data and run folders are reused by a rerun).
     Returns the summary written to ``out/summary.json``."""
 
-    from rgm_jax import checkpoint as ckpt
     from rgm_jax import viz
+    from rgm_jax.train import checkpoint as ckpt
 
     path = Path(checkpoint) if checkpoint else SHIPPED
     if not train and not path.exists():  # before minutes of data building, not after
@@ -184,7 +188,7 @@ def report(s: dict) -> str:
     """``report.md`` from the summary."""
     a, h = s["all"], s["all"]["heuristic"]
     c = s["config"]
-    fs = lambda m, f: eval_suite.fmt_speedup(a["methods"][m].get(f))  # noqa: E731
+    fs = lambda m, f: eval_report.fmt_speedup(a["methods"][m].get(f))  # noqa: E731
     lines = [
         "# rgm-jax demo", "",
         f"{s['date']}, {machine.one_line(s['machine'])}. Model: {s['model']}.", "",
@@ -212,7 +216,7 @@ def report(s: dict) -> str:
         "Per family:", "", "| family | IoU | HRRT* first | HRRT* 5 % | oracle first | "
         "oracle 5 % |", "| --- | --- | --- | --- | --- | --- |"]
     for f, r in s["per_family"].items():
-        g = lambda m, k, r=r: eval_suite.fmt_speedup(r["methods"][m].get(k))  # noqa: E731
+        g = lambda m, k, r=r: eval_report.fmt_speedup(r["methods"][m].get(k))  # noqa: E731
         lines.append(f"| {f} | {r['heuristic']['iou']:.2f} | "
                      f"{g('hrrt_star', 'first_solution_speedup')} | "
                      f"{g('hrrt_star', 'near_optimal_speedup')} | "

@@ -6,7 +6,34 @@ from __future__ import annotations
 import datetime
 import os
 import platform
+import sys
 from pathlib import Path
+
+
+def split_cpu_into_devices(n: int | None = None) -> bool:
+    """Ask XLA for one CPU device per core (``n`` default: the cores this process may use).
+
+    A single XLA:CPU device runs the planner's small whole-buffer ops on about one core;
+    sharding the problem axis over one device per core uses them all. Must run before jax is
+    imported; returns False (and changes nothing) when jax already is, or when XLA_FLAGS
+    already sets a device count.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "jax" in sys.modules or "xla_force_host_platform_device_count" in flags:
+        return False
+    n = n or len(os.sched_getaffinity(0))
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    return True
+
+
+def ompl_version() -> str | None:
+    """The installed ``ompl`` distribution's version, or None."""
+    try:
+        from importlib.metadata import version
+
+        return version("ompl")
+    except Exception:
+        return None
 
 
 def _cpu_model() -> str:
@@ -28,8 +55,6 @@ def describe() -> dict:
 
     dev = jax.devices()
     try:
-        from rgm_jax.planner.ompl_peer import ompl_version
-
         ov = ompl_version()
     except Exception:  # OMPL is optional; any failure to load it means "not here"
         ov = None

@@ -38,7 +38,9 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import data, io_utils, train, train_loop
+from rgm_jax import data, io_utils, train
+from rgm_jax.data.dataset import write_manifest
+from rgm_jax.train import loop as train_loop
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
@@ -77,10 +79,9 @@ def write_fake_dataset(root, cfg=data.PRESETS["tiny"], P=12):
         arrays = dict(maps=occ, maps_model=occ, map_index=np.arange(P, dtype=np.int32),
                       start=start, goal=goal, heuristic=heur, quality=np.ones(P, np.float32))
         f = f"{split}-{fam}-0000.npz"
-        shards.append(dict(file=f, split=split, family=fam, maps=[0, P], problems=P, kept=P,
-                           dropped=0, dropped_quality=[],
-                           sha256=io_utils.write_npz_atomic(root / f, arrays)))
-    data._write_manifest(root / "manifest.json", cfg, shards, complete=True)
+        shards.append(data.Shard(f, split, fam, (0, P), io_utils.write_npz_atomic(root / f, arrays),
+                                 dict(problems=P, kept=P, dropped=0, dropped_quality=[])))
+    write_manifest(root, cfg, shards, shards, complete=True)
     return root
 
 

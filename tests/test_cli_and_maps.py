@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from rgm_jax import geometry, mapio
+from rgm_jax import cli, geometry
 from rgm_jax.cli import main
+from rgm_jax.data import mapio
 
 
 @pytest.fixture()
@@ -112,6 +113,26 @@ def test_a_scenario_that_does_not_fit_its_map_is_named(tmp_path, occ):
     blocked[10, 18] = True
     with pytest.raises(mapio.ScenarioFormatError, match=r":2: goal cell \(18, 10\) is blocked"):
         mapio.check_scenario(blocked, a, f)
+
+
+def test_cli_defaults_are_the_configs_defaults():
+    """A flag that fills a config field defaults to that field's default: the CLI keeps no
+    default of its own (``plan --max-nodes``, iterations + 1, is the one documented
+    exception, and the evaluation's ``--step``/``--goal-radius`` fall through as None)."""
+    from rgm_jax.evaluate import EvalConfig
+    from rgm_jax.planner import PlannerConfig
+
+    parser = cli.build_parser()
+    plan = parser.parse_args(["plan", "--map", "m", "--start", "1,1", "--goal", "2,2",
+                              "--out", "o"])
+    ev = parser.parse_args(["eval", "--checkpoint", "c", "--out", "o"])
+    P, E = PlannerConfig(), EvalConfig()
+    for field in ("iterations", "step", "goal_radius", "heuristic_prob", "record_every"):
+        assert getattr(plan, field) == getattr(P, field), field
+    for field in ("seeds", "iterations", "heuristic_prob", "heuristic_mode", "seed",
+                  "ompl_problems"):
+        assert getattr(ev, field) == getattr(E, field), field
+    assert plan.max_nodes is None and ev.step is None and ev.goal_radius is None
 
 
 def test_plan_command_writes_a_valid_result(tmp_path, capsys):

@@ -7,8 +7,9 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import data, geometry, ground_truth, infer
-from rgm_jax import maps as maps_lib
+from rgm_jax import data, encodings, geometry, io_utils
+from rgm_jax.data import builder, ground_truth
+from rgm_jax.data import maps as maps_lib
 
 CFG = data.PRESETS["tiny"]
 
@@ -24,7 +25,7 @@ def built(tmp_path_factory):
 
 
 def _files(out):
-    return {p.name: data.sha256(p) for p in sorted(out.glob("*.npz"))}
+    return {p.name: io_utils.sha256(p) for p in sorted(out.glob("*.npz"))}
 
 
 def test_manifest_describes_the_shards(built):
@@ -34,7 +35,7 @@ def test_manifest_describes_the_shards(built):
     assert {s["file"] for s in man["shards"]} == set(_files(out))
     assert man["config"] == CFG.to_json()
     for s in man["shards"]:
-        assert data.sha256(out / s["file"]) == s["sha256"]
+        assert io_utils.sha256(out / s["file"]) == s["sha256"]
         assert s["kept"] + s["dropped"] == s["problems"] == len(s["dropped_quality"]) + s["kept"]
     train = man["counts"]["train"]
     assert set(train) == set(CFG.split.train)
@@ -178,7 +179,7 @@ def test_batches_resume_at_any_index(built):
 
 
 def test_state_images_are_disks():
-    img = infer.state_images(np.array([[4.5, 2.5]]), np.array([[10.0, 10.0]]), 16, 1.0)
+    img = encodings.state_images(np.array([[4.5, 2.5]]), np.array([[10.0, 10.0]]), 16, 1.0)
     assert img.shape == (1, 16, 16, 2)
     assert img[0, 2, 4, 0] == 1 and img[0, 2, 6, 0] == 0 and img[0, 2, 4, 1] == 0
     assert img[0, ..., 1].sum() == 4  # the 4 centres within 1 cell of a grid vertex
@@ -193,13 +194,13 @@ def test_one_path_planned_at_201_is_above_one_half_at_64():
     pts = np.cumsum(rng.uniform(-25, 25, (12, 2)), axis=0) + 100
     path = np.clip(pts, 0, 200.9)
     mask = ground_truth._paint_paths(occ, [path], 1.0)
-    up = ground_truth.to_model_res(mask[None], 64, "max")[0]
+    up = encodings.to_model_res(mask[None], 64, "max")[0]
     r, c = np.nonzero(mask)
     crossed = np.zeros((64, 64), bool)
     crossed[((r + 0.5) * 64 / 201).astype(int), ((c + 0.5) * 64 / 201).astype(int)] = True
     np.testing.assert_array_equal(up > 0.5, crossed)
     assert ground_truth.connects(up > 0.5, path[0] * 64 / 201, path[-1] * 64 / 201)
-    area = ground_truth.to_model_res(mask[None], 64)[0]
+    area = encodings.to_model_res(mask[None], 64)[0]
     assert (area[crossed] > 0.5).mean() < 0.2
     assert data.PRESETS["paper"].gt.downsample == "max"
 
@@ -217,12 +218,12 @@ def test_symmetries_move_the_image_as_they_move_its_points():
     points, and the 8 images of an asymmetric map are all different."""
     s, rng = 16, np.random.default_rng(0)
     start, goal = rng.uniform(1, s - 1, 2), rng.uniform(1, s - 1, 2)
-    img = infer.state_images(start[None], goal[None], s, 2.5)
+    img = encodings.state_images(start[None], goal[None], s, 2.5)
     occ = (rng.random((1, s, s, 1)) > 0.5).astype(np.float32)
     seen = set()
     for k in range(8):
         moved = data.symmetry(img, np.array([k]))
-        want = infer.state_images(_moved(start, k, s)[None], _moved(goal, k, s)[None], s, 2.5)
+        want = encodings.state_images(_moved(start, k, s)[None], _moved(goal, k, s)[None], s, 2.5)
         np.testing.assert_array_equal(moved, want, err_msg=f"symmetry {k}")
         seen.add(data.symmetry(occ, np.array([k])).tobytes())
     assert len(seen) == 8
@@ -284,18 +285,19 @@ def test_no_layout_appears_twice_across_the_splits():
 
     assert set(DATA_PRESETS) == set(data.PRESETS)
     cfg = data.PRESETS["small"]
-    att = data.layout_attempts(cfg)
+    att = builder.layout_attempts(cfg)
     for fam in ("bugtrap", "gaps", "rooms", "forest", "maze"):
         seen = {}
         for part in (p for p in cfg.parts if p.family == fam):
             for m in range(part.maps):
-                h = data.layout_hash(data._map(cfg, part, m, att[part.split, fam][m])[1])
+                h = encodings.layout_hash(builder._map(cfg, part, m, att[part.split, fam][m])[1])
                 assert h not in seen, (fam, part.split, m, seen.get(h))
                 seen[h] = (part.split, m)
         assert len(seen) == sum(p.maps for p in cfg.parts if p.family == fam)
     assert sum(a > 0 for (s, f), v in att.items() if f == "gaps" for a in v) >= 1
     # the shipped checkpoint's dataset needed no redraw: its shards are what they were
-    assert all(a == 0 for v in data.layout_attempts(data.PRESETS["small_v1"]).values() for a in v)
+    small_v1 = builder.layout_attempts(data.PRESETS["small_v1"])
+    assert all(a == 0 for v in small_v1.values() for a in v)
     counts = {s: sum(p.maps * p.pairs for p in cfg.parts if p.split == s) for s in data.SPLITS}
     assert counts["train"] >= 10_000
     assert all(p.maps >= 32 for p in cfg.parts if p.split == "val")
@@ -308,11 +310,12 @@ def test_paper_evaluation_maps_are_no_training_map():
     with any training map the shipped model (``small``) or a paper-trained one saw, compared
     by layout hash at 201 and at the model's 64; nor do validation and test at 201."""
     pc, sc = data.PRESETS["paper"], data.PRESETS["small"]
-    pa, sa = data.layout_attempts(pc), data.layout_attempts(sc)
+    pa, sa = builder.layout_attempts(pc), builder.layout_attempts(sc)
     assert all(p.maps >= 32 for p in pc.parts if p.split in ("val", "test"))
     for res in (201, 64):
-        train = [data.layout_hashes(pc, "train", res, pa), data.layout_hashes(sc, "train", res, sa)]
-        held = {s: data.layout_hashes(pc, s, res, pa) for s in ("val", "test")}
+        train = [builder.layout_hashes(pc, "train", res, pa),
+                 builder.layout_hashes(sc, "train", res, sa)]
+        held = {s: builder.layout_hashes(pc, s, res, pa) for s in ("val", "test")}
         for split, fams in held.items():
             assert set(fams) == set(maps_lib.FAMILIES)
             for fam, h in fams.items():

@@ -8,7 +8,7 @@ import pytest
 
 from rgm_jax import demo
 from rgm_jax.cli import main
-from rgm_jax.eval_suite import fmt_speedup
+from rgm_jax.evaluate.report import fmt_speedup
 
 # One problem per family: every family's planning batch has the same shape, so each method's
 # planner compiles once, not once per family.

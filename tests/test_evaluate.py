@@ -9,10 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgm_jax import evaluate, geometry, mapio, stats, timing
-from rgm_jax.eval_suite import spread_over_maps
+from rgm_jax import encodings, evaluate, geometry, timing
+from rgm_jax.data import mapio
+from rgm_jax.evaluate import stats
+from rgm_jax.evaluate.results import Runs, Scores, SetResult
+from rgm_jax.evaluate.suite import spread_over_maps
 from rgm_jax.io_utils import to_json
-from rgm_jax.results import Runs, Scores, SetResult
 
 
 def _wall_map():
@@ -204,8 +206,11 @@ def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
     config of the evaluation, and eval.md's first line says so where it is set."""
     from types import SimpleNamespace
 
-    from rgm_jax import checkpoint, cli, eval_suite
-    from rgm_jax.results import EvalSummary
+    from rgm_jax import cli
+    from rgm_jax.evaluate import report as eval_report
+    from rgm_jax.evaluate import suite as eval_suite
+    from rgm_jax.evaluate.results import EvalSummary
+    from rgm_jax.train import checkpoint
 
     class Built(Exception):
         pass
@@ -224,7 +229,7 @@ def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
             cli.cmd_eval(cli.build_parser().parse_args(
                 ["eval", "--checkpoint", "c", "--maps", "m", "--out", "o", *extra]))
         built.append(e.value.args[0])
-    assert built[0] == evaluate.EvalConfig(seeds=8, ompl_problems=4)  # the flags' defaults
+    assert built[0] == evaluate.EvalConfig()  # the flags' defaults are the config's
     assert built[1] == dataclasses.replace(built[0], fallback_after=500)
     for alg in ("hrrt_star", "hrrt_star_informed"):
         assert evaluate.planner_config(alg, built[1]).fallback_after == 500
@@ -232,7 +237,7 @@ def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
     T = 1000
     summ = evaluate.summarise(_set_result(np.random.default_rng(1), 5), jax.random.key(0),
                               evaluate.EvalConfig(iterations=T, n_boot=50))
-    first = [eval_suite.markdown(EvalSummary(
+    first = [eval_report.markdown(EvalSummary(
         config=evaluate.EvalConfig(iterations=T, fallback_after=f), groups={"g": summ},
         families={"f": summ})).splitlines()[0] for f in (None, 500)]
     assert "fallback" not in first[0] and "by iteration 500" in first[1]
@@ -246,14 +251,14 @@ def test_an_empty_set_has_no_speedup():
 def test_mpd_sample_has_no_layout_twice(tmp_path):
     from pathlib import Path
 
-    from rgm_jax import data, eval_suite
+    from rgm_jax.evaluate import suite as eval_suite
 
     mpd = Path(__file__).resolve().parents[2] / "shared" / "data" / "mpd"
     if not (mpd / "alternating_gaps.npz").exists():
         pytest.skip(f"{mpd}: the MPD maps are not on this machine")
     (tmp_path / "alternating_gaps.npz").symlink_to(mpd / "alternating_gaps.npz")
     s = eval_suite.mpd_sets(tmp_path, 32, jax.random.key(0))["mpd/alternating_gaps"]
-    hashes = [data.layout_hash(o) for o in s.occ]
+    hashes = [encodings.layout_hash(o) for o in s.occ]
     assert len(hashes) == len(set(hashes)) == 18  # the file's 100 test maps hold 18 layouts
     assert s.oracle.shape == (18, 64, 64) and s.oracle.max() == 1.0
 
@@ -321,7 +326,7 @@ def test_wall_time_counts_each_heuristic_and_censors_at_the_budget():
     (the model at batch 1 or batched, the corridor, nothing for the oracle); the lattice path
     takes its own seconds and reaches 5 % where its cost is within 5 % (hand computations);
     speedups carry the ratio of means beside the median of ratios."""
-    from rgm_jax.results import Solved
+    from rgm_jax.evaluate.results import Solved
 
     rng = np.random.default_rng(3)
     B, S, T = 6, 4, 1000
@@ -440,7 +445,7 @@ def _octile(occ, a, b):
 def _scen_folder(root, rows, maps):
     """``maps``: {file (under root): occ}; ``rows``: (bucket, map as named, start cell, goal
     cell) written as one version 1 .scen file with true octile lengths."""
-    from rgm_jax import mapio
+    from rgm_jax.data import mapio
 
     for f, occ in maps.items():
         (root / f).parent.mkdir(parents=True, exist_ok=True)
@@ -455,7 +460,7 @@ def _scen_folder(root, rows, maps):
 
 
 def test_folder_sets_read_movingai_scenarios_of_any_shape(tmp_path):
-    from rgm_jax import eval_suite
+    from rgm_jax.evaluate import suite as eval_suite
 
     room = np.zeros((24, 40), bool)  # not square: 24 rows, 40 columns
     room[4:24, 19:21] = True  # a wall open at the top
@@ -502,7 +507,7 @@ def test_the_movingai_example_reads_as_published():
 
 
 def test_folder_sets_name_bad_scenarios_and_skip_them_when_asked(tmp_path):
-    from rgm_jax import eval_suite
+    from rgm_jax.evaluate import suite as eval_suite
 
     room = np.zeros((12, 20), bool)
     room[5, :] = True
@@ -529,9 +534,8 @@ def test_folder_sets_name_bad_scenarios_and_skip_them_when_asked(tmp_path):
 
 
 def test_model_points_scale_each_axis_of_a_map_of_any_shape():
-    from rgm_jax import infer
 
     p = np.array([[40.0, 24.0], [20.0, 12.0], [10.0, 18.0]])  # on a 24-row, 40-column map
-    np.testing.assert_allclose(infer.model_points(p, (24, 40), 32),
+    np.testing.assert_allclose(encodings.model_points(p, (24, 40), 32),
                                [[32.0, 32.0], [16.0, 16.0], [8.0, 24.0]])
-    np.testing.assert_array_equal(infer.model_points(p, (32, 32), 32), p)
+    np.testing.assert_array_equal(encodings.model_points(p, (32, 32), 32), p)

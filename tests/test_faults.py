@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from rgm_jax import checkpoint
+from rgm_jax.train import checkpoint
 
 STEPS = 40
 KILL_SEED = 20261215
@@ -74,7 +74,7 @@ def test_sigkill_at_a_random_step_then_resume_equals_the_uninterrupted_run(backg
 
 
 def test_a_torn_last_metrics_line_is_dropped_on_resume(tmp_path):
-    from rgm_jax.train_loop import _truncate_metrics
+    from rgm_jax.train.loop import _truncate_metrics
 
     f = tmp_path / "metrics.jsonl"
     f.write_text('{"step": 1, "kind": "train"}\n{"step": 2, "kind": "train"}\n{"step": 3, "ki')

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from rgm_jax import geometry, mapio, maps
+from rgm_jax import geometry
+from rgm_jax.data import mapio, maps
 
 _ROOT = Path(__file__).resolve().parents[1]
 # the published MPD files sit in shared/data/mpd beside (or inside) the checkout

@@ -12,8 +12,10 @@ import numpy as np
 import optax
 import pytest
 
-from rgm_jax import losses, train, train_loop
+from rgm_jax import train
 from rgm_jax.models import sample_noise
+from rgm_jax.train import loop as train_loop
+from rgm_jax.train import losses
 
 UNOPTIMISED = {**train.step_compiler_options(), "xla_backend_optimization_level": 0}
 B, S = 4, 32
@@ -218,7 +220,7 @@ def test_a_cached_row_without_a_digest_is_kept_only_for_the_same_model(tmp_path,
     problem's mass by one ulp (a retrained run that did not come out the same)."""
     from types import SimpleNamespace
 
-    from rgm_jax.results import Runs
+    from rgm_jax.evaluate.results import Runs
 
     ms = _study()
     monkeypatch.setattr(ms, "OUT", tmp_path)

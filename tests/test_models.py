@@ -8,8 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgm_jax import losses, train
+from rgm_jax import train
 from rgm_jax.models import HorizontalStep, sample_noise
+from rgm_jax.train import losses
 
 CFG = train.PRESETS["tiny"]
 B = 3

@@ -7,7 +7,8 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import geometry, mapio, maps, problems
+from rgm_jax import geometry
+from rgm_jax.data import mapio, maps, problems
 
 _ROOT = Path(__file__).resolve().parents[1]
 MPD = next(
@@ -145,7 +146,7 @@ def test_mpd_problems():
 
 
 def test_bugtrap_starts_inside_the_trap():
-    from rgm_jax import maps
+    from rgm_jax.data import maps
 
     for i in range(5):
         lay = maps.layout("bugtrap", jax.random.key(i))

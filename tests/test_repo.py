@@ -21,14 +21,14 @@ def test_ci_runs_the_readme_test_command():
 
 def _config_classes() -> list[type]:
     from rgm_jax.data import DatasetConfig, SplitSpec
+    from rgm_jax.data.ground_truth import GroundTruthConfig
+    from rgm_jax.data.maps import MapSplit
+    from rgm_jax.data.problems import ProblemConfig
     from rgm_jax.demo import DemoConfig
     from rgm_jax.evaluate import EvalConfig
-    from rgm_jax.ground_truth import GroundTruthConfig
-    from rgm_jax.maps import MapSplit
     from rgm_jax.planner.config import PlannerConfig
-    from rgm_jax.problems import ProblemConfig
     from rgm_jax.train import Hyper, ModelConfig
-    from rgm_jax.train_loop import RunConfig
+    from rgm_jax.train.loop import RunConfig
 
     return [PlannerConfig, GroundTruthConfig, ProblemConfig, MapSplit, DatasetConfig, SplitSpec,
             ModelConfig, Hyper, RunConfig, EvalConfig, DemoConfig]

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import scipy.ndimage
 
-from rgm_jax import geometry, ground_truth, infer, maps
+from rgm_jax import encodings, geometry
+from rgm_jax.data import maps
 from rgm_jax.geometry.resample import block_index
 
 
@@ -27,17 +28,17 @@ def test_one_cell_gap_stays_open_and_one_cell_wall_stays_closed():
     assert _parts(c) == 1 and unjoined == 0
     assert (~c).sum() > 0.8 * 64 * 64  # the wall's width, not the map, is what was carved
     # area resampling closes it (what the rule is for)
-    assert _parts(ground_truth.to_model_res(gap[None], 64)[0] > 0.5) == 2
+    assert _parts(encodings.to_model_res(gap[None], 64)[0] > 0.5) == 2
     wall = np.zeros((201, 201), bool)
     wall[:, 100] = True  # one cell wide, a third of a model cell
     c, _ = geometry.coarse_occupancy(wall, 64)
     assert _parts(c) == 2
-    assert _parts(ground_truth.to_model_res(wall[None], 64)[0] > 0.5) == 1  # area opens it
+    assert _parts(encodings.to_model_res(wall[None], 64)[0] > 0.5) == 1  # area opens it
     # and a one-cell wall with a one-cell gap in it: both kept
     wall[150, 100] = False
     assert _parts(geometry.coarse_occupancy(wall, 64)[0]) == 1
-    # infer.model_maps is the rule
-    np.testing.assert_array_equal(infer.model_maps(np.stack([gap, wall]), 64),
+    # encodings.model_maps is the rule
+    np.testing.assert_array_equal(encodings.model_maps(np.stack([gap, wall]), 64),
                                   np.stack([geometry.coarse_occupancy(o, 64)[0]
                                             for o in (gap, wall)]))
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from rgm_jax import eval_suite
+from rgm_jax.evaluate import report as eval_report
 
 ROOT = Path(__file__).resolve().parents[1]
 RES = ROOT / "experiments" / "results"
@@ -46,8 +46,8 @@ def test_eval_speedups_and_safety_in_results_md():
         row = next(ln for ln in MD.splitlines() if ln.startswith(f"| {g} |"))
         assert (f"| {r['maps']} | {r['problems']} | {r['runs']} | "
                 f"{r['heuristic']['safe']:.2f} |") in row, g
-        assert eval_suite.fmt_speedup(r["first_solution_speedup"]) in row, g
-        assert eval_suite.fmt_speedup(r["near_optimal_speedup"]) in row, g
+        assert eval_report.fmt_speedup(r["first_solution_speedup"]) in row, g
+        assert eval_report.fmt_speedup(r["near_optimal_speedup"]) in row, g
         # the group's top-level speedups are HRRT*'s
         assert r["near_optimal_speedup"] == r["methods"]["hrrt_star"]["near_optimal_speedup"]
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rgm_jax import train
+from rgm_jax.train import sweep as sweep_lib
 
 CFG = train.PRESETS["tiny"]
 B = 4
@@ -91,7 +92,7 @@ def test_sweep_member_matches_single_run(batch):
             for _ in range(2):  # the program the members strategy runs for each member
                 st, m = train.train_step_jit(st, b64)
             want.append((st, m))
-        assert not train._threads_trace_as_the_caller()
+        assert not sweep_lib._threads_trace_as_the_caller()
     x64 = jax.config.jax_enable_x64
     for (strategy, workers, mode), sweep in zip(ways, sweeps, strict=True):
         how = f"{strategy}, workers={workers}, x64 {mode}"
@@ -101,7 +102,7 @@ def test_sweep_member_matches_single_run(batch):
             with jax.enable_x64(True):
                 sweep = f64(sweep)
                 if mode == "global":
-                    assert train._threads_trace_as_the_caller()
+                    assert sweep_lib._threads_trace_as_the_caller()
                 for _ in range(2):
                     sweep, sm = train.sweep_step(sweep, b64, strategy, workers=workers)
         finally:

@@ -8,8 +8,10 @@ import jax
 import numpy as np
 import pytest
 
-from rgm_jax import checkpoint, data, train_loop
+from rgm_jax import data
 from rgm_jax.cli import main, resolve_train_config
+from rgm_jax.train import checkpoint
+from rgm_jax.train import loop as train_loop
 
 
 def test_run_writes_its_files(full_run, run_files, tiny):
@@ -169,7 +171,7 @@ def test_eval_on_any_folder_of_maps(full_run, tmp_path):
     one group named after the folder, the optimum computed where it is not given; bad entries
     named; and the same maps as MovingAI .map files with a .scen file (the same programs: the
     same shapes and batches)."""
-    from rgm_jax import mapio
+    from rgm_jax.data import mapio
 
     d = tmp_path / "my maps"
     d.mkdir()

@@ -40,7 +40,7 @@ def steps(quick: bool) -> int:
 
 
 def _problems(data_dir: str, n: int):
-    from rgm_jax import eval_suite
+    from rgm_jax.evaluate import suite as eval_suite
 
     sets = eval_suite.dataset_sets(data_dir, n, "test")
     fams = sorted(sets)
@@ -57,10 +57,11 @@ def eval_config_row(data_dir: str, *, problems: int = 32, seeds: int = 2, n_ompl
     the fallback counters; OMPL with both checkers. ``quick``: 600 iterations, 4 problems."""
     import jax
 
-    from rgm_jax import checkpoint as ckpt
-    from rgm_jax import evaluate, infer, timing
+    from rgm_jax import encodings, evaluate, timing
     from rgm_jax.planner import plan_batch
     from rgm_jax.planner.ompl_peer import rrt_star_ompl
+    from rgm_jax.train import checkpoint as ckpt
+    from rgm_jax.train import infer
 
     if quick:
         problems, seeds, n_ompl = 4, 2, 1
@@ -70,7 +71,7 @@ def eval_config_row(data_dir: str, *, problems: int = 32, seeds: int = 2, n_ompl
     state, meta = ckpt.load(checkpoint or ROOT / "checkpoints" / "small")
     s = state.config.size
     sc = s / occ.shape[-1]
-    model = infer.predict(state, infer.model_maps(occ, s), start * sc, goal * sc,
+    model = infer.predict(state, encodings.model_maps(occ, s), start * sc, goal * sc,
                           jax.random.key(0), disk_radius=ckpt.disk_radius(meta))[-1]
     heur = {"model": model, "oracle": oracle,
             "corridor": evaluate.corridors(occ, start, goal, ecfg.corridor_eps)[0]}
@@ -139,7 +140,8 @@ def buffer_row(*, quick: bool = False, bar=None, cores: int = 1) -> dict:
     the tree fits. Three alternating rounds, medians."""
     import jax
 
-    from rgm_jax import geometry, maps, timing
+    from rgm_jax import geometry, timing
+    from rgm_jax.data import maps
     from rgm_jax.planner import PlannerConfig, plan_batch
 
     its = 300 if quick else 1000

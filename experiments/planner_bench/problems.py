@@ -12,7 +12,7 @@ import math
 import numpy as np
 import scipy.ndimage
 
-from rgm_jax import maps
+from rgm_jax.data import maps
 from rgm_jax.geometry import optimal_cost
 
 MIN_START_GOAL_FRACTION = 0.5  # start and goal at least this fraction of the side apart

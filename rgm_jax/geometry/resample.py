@@ -6,7 +6,7 @@ of a model cell) and closes a one-cell gap in a thick wall: the model is shown a
 free space joins where the planner's does not, or splits where it joins. Here:
 
 1. Blocks: every model cell owns the planning cells whose centres it contains (they
-   partition the map, as ``ground_truth.to_model_res``'s "max").
+   partition the map, as ``encodings.to_model_res``'s "max").
 2. Walls kept: from the area rule (free where more than half the block is), free cells are
    dropped until every free model cell's free planning cells are one 4-connected piece inside
    its block, and every two free model cells side by side share a free planning-cell edge

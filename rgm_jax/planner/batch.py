@@ -116,7 +116,11 @@ def _sharded_core(cfg: PlannerConfig, n_dev: int, seeded: bool, has_heur: bool):
                                  check_vma=False))
 
 
-def _run(occ, start, goal, heur, keys, opt, cfg: PlannerConfig, devices: int | None):
+def run(occ, start, goal, heur, keys, opt, cfg: PlannerConfig, devices: int | None = None):
+    """The front door's core past its host checks, for callers whose inputs are valid by
+    construction (the dataset build): jnp arrays as ``plan_batch`` makes them (bool maps,
+    float32 points in free cells, typed keys ``[B]`` or ``[S, B]``, float32 optima), the
+    problems sharded over ``devices`` (default: all)."""
     n_dev = len(jax.devices()) if devices is None else devices
     if not 1 <= n_dev <= len(jax.devices()):
         raise ValueError(f"devices={devices}: must be between 1 and the {len(jax.devices())} "
@@ -234,7 +238,7 @@ def plan_batch(
         opt = np.asarray(opt_cost_B, np.float32)
         if opt.shape != (B,):
             raise ValueError(f"opt_cost_B must have shape ({B},), got {opt.shape}")
-    return _run(jnp.asarray(occ), jnp.asarray(start), jnp.asarray(goal),
+    return run(jnp.asarray(occ), jnp.asarray(start), jnp.asarray(goal),
                 None if heur is None else jnp.asarray(heur), _keys(keys, seed, B),
                 jnp.asarray(opt), config, devices)
 

@@ -64,16 +64,6 @@ def _import_ompl():
     return ob, og, ou
 
 
-def ompl_version() -> str | None:
-    """The installed ``ompl`` distribution's version, or None."""
-    try:
-        from importlib.metadata import version
-
-        return version("ompl")
-    except Exception:
-        return None
-
-
 def rrt_star_ompl(
     occ: np.ndarray,
     start,

@@ -1,16 +1,5 @@
-"""Training the RGM: configs, the train state, and one pure, jit-compiled GAN train step.
+"""The train state and one pure, jit-compiled GAN train step.
 
-- ``ModelConfig`` (frozen dataclass; presets ``PRESETS["tiny" | "small" | "paper"]``): everything
-  that fixes a shape or a trace (sizes, widths, T, noise kind, loss form, scan unroll).
-- ``Hyper`` (``flax.struct.dataclass``, all leaves float32 arrays): what changes no shape
-  (learning rates of G, D1, D2; Adam's b1/b2; the real-label target of one-sided label
-  smoothing; the weight-clipping bound; the adversarial and pixel loss weights). A stacked
-  ``Hyper`` (``Hyper.stack``) with a stacked ``TrainState`` is a sweep: ``sweep_step`` steps
-  every member, vmapped on an accelerator and member by member, on threads, on a CPU
-  (``sweep_strategy``).
-  Learning rates are applied as ``-lr * scale_by_adam(grads)`` with the lr (and b1, b2) read from
-  ``state.hyper`` inside the step, so they can be vmapped; the Adam moments in the opt states
-  do not depend on them.
 - ``TrainState`` (``flax.struct.dataclass``): G's params and batch_stats, D1's and D2's params
   and batch_stats, three Adam states, the step count, the PRNG key, the hyperparameters, and
   the ``ModelConfig`` as a static (non-pytree) field, so ``train_step(state, batch)`` needs no
@@ -32,176 +21,16 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
-import os
-import weakref
-from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
-from rgm_jax import losses
 from rgm_jax.models import Discriminator, Generator, sample_noise
-from rgm_jax.models.batch_norm import GRADS as BN_GRADS
-from rgm_jax.models.phase_conv import MODES as G_CONVS
-from rgm_jax.models.space_to_depth import MODES as D_CONVS
-from rgm_jax.models.thin_conv import MODES as THIN_CONVS
 from rgm_jax.models.unet import UNet
-
-ARCHS = ("rgm", "unet")
-
-
-@dataclasses.dataclass(frozen=True)
-class ModelConfig:
-    name: str = "tiny"
-    size: int = 32  # model input s x s (the paper: 64)
-    in_width: int = 8  # each of the q, m, z input CBRs
-    enc_widths: tuple[int, ...] = (8, 8, 8)  # CBRs at strides 2, 2, 1 -> (s/4, s/4, C)
-    n_res: int = 1
-    dec_widths: tuple[int, ...] = (8, 8)  # (resize x2 + CBR) twice, then a conv to 1 channel
-    T: int = 2
-    unroll: int | None = None  # lax.scan unroll; None = fully unrolled (best on XLA:CPU)
-    noise: str = "uniform"  # p_z: "uniform" on [0, 1) or "normal"; shape [B, s, s, 1]
-    d_branch_widths: tuple[int, ...] = (8, 16)  # stride-2 CBLRs per branch, then attention
-    d_trunk_widths: tuple[int, ...] = (16, 32)  # stride-2 CBLRs after the concat, then attention
-    saturating: bool = True  # the paper's log(1 - D(G)); False: non-saturating -log D(G)
-    bn_momentum: float = 0.9  # running-average decay (PyTorch's momentum 0.1)
-    step_stats: bool = True  # BatchNorm running averages per recurrence step (models/per_step)
-    step_gru: bool = False  # GRU weights per recurrence step (the paper's figure)
-    T_infer: int | None = None  # steps run at inference (None: T); steps past T reuse step T's
-    bn_grad: str = "analytic"  # BatchNorm's gradient: closed form, or "autodiff" (the same math)
-    d_conv: str = "space_to_depth"  # D's stride-2 convs folded, or "direct" (the same math)
-    g_conv: str = "phases"  # G's stride-2 and resize convs by phases, or "direct" (the same math)
-    thin_conv: str = "taps"  # convs from or to <= 2 channels by taps, or "direct" (the same)
-    # The model study's arms (docs/model.md, "The model study"): which generator ("rgm", the
-    # recurrent one, or "unet", one pass with skips at ``unet_widths``, T = 1), whether the
-    # discriminators take part (False: none is trained or called, G learns from its pixel and
-    # path terms alone, and a step costs G's passes only), and the path term's relaxation
-    # rounds (0: no path term; its weight is Hyper.path_weight).
-    arch: str = "rgm"
-    unet_widths: tuple[int, ...] = (16, 32, 64)
-    adversarial: bool = True
-    path_iters: int = 0
-
-    def __post_init__(self):
-        for f in ("T", "size"):
-            v = getattr(self, f)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"ModelConfig.{f}={v!r}: must be a positive int")
-        if self.bn_grad not in BN_GRADS:
-            raise ValueError(f"ModelConfig.bn_grad={self.bn_grad!r}: expected one of {BN_GRADS}")
-        if self.d_conv not in D_CONVS:
-            raise ValueError(f"ModelConfig.d_conv={self.d_conv!r}: expected one of {D_CONVS}")
-        if self.g_conv not in G_CONVS:
-            raise ValueError(f"ModelConfig.g_conv={self.g_conv!r}: expected one of {G_CONVS}")
-        if self.thin_conv not in THIN_CONVS:
-            raise ValueError(f"ModelConfig.thin_conv={self.thin_conv!r}: expected one of "
-                             f"{THIN_CONVS}")
-        if self.arch not in ARCHS:
-            raise ValueError(f"ModelConfig.arch={self.arch!r}: expected one of {ARCHS}")
-        if self.arch == "unet" and self.T != 1:
-            raise ValueError(f"ModelConfig.T={self.T}: a U-Net (arch='unet') makes one pass, "
-                             "so T must be 1")
-        if (not isinstance(self.path_iters, int) or isinstance(self.path_iters, bool)
-                or self.path_iters < 0):
-            raise ValueError(f"ModelConfig.path_iters={self.path_iters!r}: must be an int >= 0")
-        if self.T_infer is not None and (not isinstance(self.T_infer, int)
-                                         or self.T_infer < self.T):
-            raise ValueError(f"ModelConfig.T_infer={self.T_infer!r}: must be None or an int "
-                             f">= T={self.T} (inference runs at least the trained steps)")
-
-    @property
-    def infer_steps(self) -> int:
-        return self.T if self.T_infer is None else self.T_infer
-
-    @property
-    def scan_unroll(self) -> int:
-        return self.T if self.unroll is None else self.unroll
-
-    def to_json(self) -> dict:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
-
-    @classmethod
-    def from_json(cls, d: dict) -> ModelConfig:
-        # Configs saved before per-step statistics existed describe models without them.
-        d = {"step_stats": False, **d}
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
-
-
-PRESETS = {
-    # seconds on a CPU: the tests' preset (the dataset's tiny preset is 32 x 32). XLA's direct
-    # convs: at these sizes the phases' and the taps' extra ops cost compile time, which is
-    # what this preset's users (the tests) wait for
-    "tiny": ModelConfig(g_conv="direct", thin_conv="direct"),
-    # 64 x 64, narrower than the paper, meant for a laptop CPU
-    "small": ModelConfig(
-        name="small",
-        size=64,
-        in_width=16,
-        enc_widths=(32, 64, 64),
-        n_res=2,
-        dec_widths=(32, 16),
-        T=3,
-        d_branch_widths=(16, 32),
-        d_trunk_widths=(64, 128),
-        saturating=False,  # with HYPER_PRESETS["small"]: see there
-    ),
-    # the paper's sizes: (16, 16, 256) after the encoder, six residual blocks, (4, 4, 512) in the
-    # discriminators. T is not given in the paper; 5 (the reference PyTorch implementation's).
-    # The input CBR width (32) and the decoder widths are not given either.
-    "paper": ModelConfig(
-        name="paper",
-        size=64,
-        in_width=32,
-        enc_widths=(64, 128, 256),
-        n_res=6,
-        dec_widths=(128, 64),
-        T=5,
-        d_branch_widths=(64, 128),
-        d_trunk_widths=(256, 512),
-        step_gru=True,
-    ),
-}
-
-
-@struct.dataclass
-class Hyper:
-    lr_g: float = 2e-4
-    lr_d1: float = 2e-4
-    lr_d2: float = 2e-4
-    b1: float = 0.5  # Adam (DCGAN's); the paper does not name its optimizer
-    b2: float = 0.999
-    eps: float = 1e-8  # Adam's epsilon
-    real_target: float = 0.9  # one-sided label smoothing (the paper: 0.9)
-    clip: float = 1.0  # D weight-clipping bound; the paper gives no value (WGAN used 0.01, which
-    # with BatchNorm scales clipped to 0.01 left a tiny D unable to tell real from fake)
-    adv_weight: float = 1.0
-    pixel_weight: float = 0.0  # supervised pixel BCE; off in the paper
-    d1_weight: float = 1.0  # G's weights on D1's (safety) and D2's (connectivity) terms;
-    d2_weight: float = 1.0  # 0 trains G against one discriminator (an ablation)
-    path_weight: float = 0.0  # the path term's weight (ModelConfig.path_iters > 0 computes it)
-
-    def as_arrays(self) -> Hyper:
-        return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), self)
-
-    @staticmethod
-    def stack(hypers: Sequence[Hyper]) -> Hyper:
-        """K settings -> one Hyper whose leaves are [K] arrays (for ``init_sweep``)."""
-        return jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v, jnp.float32) for v in x]), *hypers)
-
-
-# What each preset trains with. ``small`` departs from the paper (docs/model.md has the
-# numbers): with the paper's losses alone the held-out IoU fell below an all-free-space guess
-# within 300 steps; a pixel term weighted 100 (per-pixel gradients of a mean BCE are ~100x
-# smaller than the discriminators') and G's lr 1e-3 learn with the adversarial term kept.
-HYPER_PRESETS = {
-    "tiny": Hyper(),
-    "small": Hyper(lr_g=1e-3, pixel_weight=100.0),
-    "paper": Hyper(),
-}
+from rgm_jax.train import losses
+from rgm_jax.train.config import PRESETS, Hyper, ModelConfig
 
 
 @struct.dataclass
@@ -312,19 +141,6 @@ def _init_state(key: jax.Array, config: ModelConfig, hyper: Hyper) -> TrainState
         hyper=hyper,
         config=config,
     )
-
-
-def init_sweep(key: jax.Array, config: ModelConfig, hypers: Hyper) -> TrainState:
-    """A stacked state for a stacked ``hypers`` ([K] leaves): member k is exactly
-    ``init_state(jax.random.split(key, K)[k], config, hypers[k])`` (K calls of the one
-    compiled init, stacked: cheaper to compile than a vmapped init)."""
-    hypers = hypers.as_arrays()
-    K = jax.tree.leaves(hypers)[0].shape[0]
-    keys = jax.random.split(key, K)
-    members = [
-        init_state(keys[k], config, jax.tree.map(lambda x, k=k: x[k], hypers)) for k in range(K)
-    ]
-    return jax.tree.map(lambda *x: jnp.stack(x), *members)
 
 
 def _apply(params, grads, opt_state, hp: Hyper, lr):
@@ -520,113 +336,6 @@ def step_compiler_options() -> dict:
 train_step_jit = jax.jit(train_step, donate_argnums=0, compiler_options=STEP_COMPILER_OPTIONS)
 guarded_step_jit = jax.jit(guarded_train_step, donate_argnums=0,
                            compiler_options=STEP_COMPILER_OPTIONS)
-
-
-# A sweep's members stepped together, as one vmapped program.
-sweep_step_vmap = jax.jit(jax.vmap(train_step, in_axes=(0, None)), donate_argnums=0,
-                          compiler_options=STEP_COMPILER_OPTIONS)
-
-
-@functools.partial(jax.jit, static_argnums=1)
-def _unstack(state: TrainState, K: int) -> list[TrainState]:
-    return [jax.tree.map(lambda x, k=k: x[k], state) for k in range(K)]
-
-
-@jax.jit
-def _stack(trees: list):
-    return jax.tree.map(lambda *x: jnp.stack(x), *trees)
-
-
-SWEEP_STRATEGIES = ("vmap", "members")
-
-
-def sweep_strategy(backend: str | None = None) -> str:
-    """The faster way to step a sweep on ``backend`` (default: JAX's default backend).
-
-    On a CPU the vmapped program runs at a fraction of K separate steps, and one member after
-    another inside one program (``lax.map``, or the members unrolled) is no faster than K
-    separate steps, so ``"members"`` is K separate steps of ``train_step_jit``'s program, run
-    side by side on threads (experiments/results/model_bench.md). On an accelerator one small
-    model leaves the chip idle, which is what the vmap is for."""
-    return "members" if (backend or jax.default_backend()) == "cpu" else "vmap"
-
-
-def sweep_workers(K: int) -> int:
-    """How many members the ``"members"`` strategy steps at once: one a core, at most K. Each
-    step in flight holds its own temporary buffers, and more threads than cores measured no
-    faster on ``small`` (docs/model.md, "Sweeps")."""
-    return max(1, min(K, len(os.sched_getaffinity(0))))
-
-
-def _threads_trace_as_the_caller() -> bool:
-    """Whether a fresh thread would trace ``train_step_jit`` as this one does. JAX keeps
-    context managers' settings (``jax.enable_x64``, ``jax.default_device``, ...) per thread,
-    so under one a worker thread would trace another program (without ``enable_x64``, one that
-    fails on float64 inputs): the members then run in the caller's thread. The comparison
-    reads JAX's trace context, the key of its compilation cache (a private module, so: no
-    threads where it is missing)."""
-    try:
-        from jax._src.config import trace_context
-    except ImportError:
-        return False
-    with ThreadPoolExecutor(1) as pool:
-        return pool.submit(trace_context).result() == trace_context()
-
-
-def sweep_step(state: TrainState, batch: dict, strategy: str | None = None,
-               workers: int | None = None) -> tuple[TrainState, dict]:
-    """One ``train_step`` for every member of a stacked sweep state (``init_sweep``) on the
-    same batch; metrics with a leading ``[K]`` axis. The state is consumed (its buffers are
-    reused; do not read it afterwards). ``strategy``: ``"vmap"`` (one vmapped program) or
-    ``"members"`` (the members taken apart, ``train_step_jit`` on each, ``workers`` of them
-    at a time on threads, stacked again); None picks ``sweep_strategy()``. ``workers``
-    (``"members"`` only; default ``sweep_workers(K)``): 1 steps them one after another in this
-    thread, as it does whenever a thread-local JAX setting is in force here. Every way gives
-    every member's ``train_step``; the member strategy runs the very program a single step
-    runs, so its members are that step's bit for bit (tested)."""
-    strategy = strategy or sweep_strategy()
-    if strategy not in SWEEP_STRATEGIES:
-        raise ValueError(f"sweep_step: strategy={strategy!r}; expected one of "
-                         f"{SWEEP_STRATEGIES} or None")
-    if workers is not None and (strategy != "members" or int(workers) < 1):
-        raise ValueError(f"sweep_step: workers={workers!r}; it is a count of 1 or more, and "
-                         f'only the "members" strategy takes one (strategy={strategy!r})')
-    if strategy == "vmap":
-        return sweep_step_vmap(state, batch)
-    K = int(jax.tree.leaves(state.g_params)[0].shape[0])
-    members = _take_members(state, K)
-    n = sweep_workers(K) if workers is None else min(int(workers), K)
-    if n == 1 or not _threads_trace_as_the_caller():
-        out = [train_step_jit(one, batch) for one in members]
-    else:
-        def step(one):  # waits for its member, so each thread runs one step at a time
-            return jax.block_until_ready(train_step_jit(one, batch))
-
-        with ThreadPoolExecutor(n) as pool:
-            out = list(pool.map(step, members))
-    new, metrics = _stack(out)
-    _keep_members(new, [st for st, _ in out])
-    return new, metrics
-
-
-# The members each stacked state that ``sweep_step`` returned was stacked from, while that
-# state lives: the next step takes them instead of copying them out again (K x leaves copies,
-# each an XLA:CPU thunk of its own), so a sweep holds its state twice. Keyed by id, checked by
-# a weak reference; an entry is taken once, since the step donates the members' buffers.
-_MEMBERS: dict[int, tuple[weakref.ref, list]] = {}
-
-
-def _keep_members(stacked: TrainState, members: list) -> None:
-    key = id(stacked)
-    _MEMBERS[key] = (weakref.ref(stacked), members)
-    weakref.finalize(stacked, _MEMBERS.pop, key, None)
-
-
-def _take_members(stacked: TrainState, K: int) -> list:
-    ref, members = _MEMBERS.pop(id(stacked), (None, None))
-    if ref is not None and ref() is stacked and len(members) == K:
-        return members
-    return _unstack(stacked, K)
 
 
 @jax.jit

@@ -1,30 +1,11 @@
-"""Devices: how this process sees the machine, and data-parallel training over a mesh."""
+"""Data-parallel training on JAX's SPMD engine: one jitted train step, shardings on its inputs.
+
+The state is replicated, the batch split along axis 0 over a 1-D ``("data",)`` mesh; XLA inserts
+the cross-device reductions. (How the process sees the machine's cores, and asking XLA for one
+CPU device per core, is ``rgm_jax.machine.split_cpu_into_devices``.)
+"""
 
 from __future__ import annotations
-
-import os
-import sys
-
-
-def split_cpu_into_devices(n: int | None = None) -> bool:
-    """Ask XLA for one CPU device per core (``n`` default: the cores this process may use).
-
-    A single XLA:CPU device runs the planner's small whole-buffer ops on about one core;
-    sharding the problem axis over one device per core uses them all. Must run before jax is
-    imported; returns False (and changes nothing) when jax already is, or when XLA_FLAGS
-    already sets a device count.
-    """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "jax" in sys.modules or "xla_force_host_platform_device_count" in flags:
-        return False
-    n = n or len(os.sched_getaffinity(0))
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
-    return True
-
-
-# ---------------------------------------------------------------------------------------------
-# Data-parallel training on JAX's SPMD engine: one jitted train step, shardings on its inputs
-# ---------------------------------------------------------------------------------------------
 
 
 def data_mesh(devices: int | None = None):
@@ -57,12 +38,12 @@ def sharded_step(mesh):
     batch to float tolerance. State donated."""
     import jax
 
-    from rgm_jax import train
+    from rgm_jax.train.step import guarded_train_step, step_compiler_options
 
     rep, dat = shardings(mesh)
-    return jax.jit(train.guarded_train_step, in_shardings=(rep, dat),
+    return jax.jit(guarded_train_step, in_shardings=(rep, dat),
                    out_shardings=(rep, rep), donate_argnums=0,
-                   compiler_options=train.step_compiler_options())
+                   compiler_options=step_compiler_options())
 
 
 def put(state, batch, mesh):

@@ -52,12 +52,18 @@ gives all of them by name. Sizes in design cells:
 from __future__ import annotations
 
 import dataclasses
-import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from rgm_jax.data.fixed_maps import FIXED_MAPS as FIXED_MAPS
+from rgm_jax.data.fixed_maps import fixed_family_layout
+from rgm_jax.data.fixed_maps import fixed_layout as fixed_layout
+from rgm_jax.data.fixed_maps import fixed_maps as fixed_maps
+from rgm_jax.data.fixed_maps import fixed_regions as fixed_regions
+from rgm_jax.data.layout import Layout, no_traps, pieces, rasterise, rect, wall
+from rgm_jax.data.layout import trap_interior as trap_interior
 
 FAMILIES = ("forest", "bugtrap", "maze", "gaps", "rooms")  # the random ones, the paper's
 ALL_FAMILIES = (*FAMILIES, "fixed")  # every family ``generate`` knows
@@ -84,19 +90,6 @@ class MapSplit:
             raise ValueError("MapSplit.train must name at least one family")
 
 
-class Layout(NamedTuple):
-    """A map before rasterising.
-
-    ``rects_Kx4``: float64 ``[K, 4]`` obstacle rectangles ``(x0, y0, x1, y1)`` in ``[0, 1]``,
-    x as a fraction of the width, y of the height. ``traps_Tx5`` (bugtrap only, else ``[0, 5]``):
-    per U-shaped trap its bounding box ``(x0, y0, x1, y1)`` and the open side (0 = left,
-    1 = right, 2 = top, 3 = bottom).
-    """
-
-    rects_Kx4: np.ndarray
-    traps_Tx5: np.ndarray
-
-
 # ---------------------------------------------------------------------------------------------
 # keys and rasterising
 # ---------------------------------------------------------------------------------------------
@@ -113,74 +106,6 @@ def _rng(key: jax.Array, family: str) -> np.random.Generator:
     return np.random.default_rng([*words, ALL_FAMILIES.index(family)])
 
 
-def _span(lo: np.ndarray, hi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Cell index ranges ``[i0, i1)`` (int ``[K]`` each) of intervals ``[lo, hi)`` given as
-    fractions of an axis of ``n`` cells: the cells whose centre lies inside, or the one cell
-    holding the middle when no centre does."""
-    i0 = np.clip(np.floor(lo * n + 0.5), 0, n).astype(np.int64)
-    i1 = np.clip(np.floor(hi * n + 0.5), 0, n).astype(np.int64)
-    mid = np.clip(np.floor(0.5 * (lo + hi) * n), 0, n - 1).astype(np.int64)
-    thin = i1 <= i0
-    return np.where(thin, mid, i0), np.where(thin, mid + 1, i1)
-
-
-def rasterise(layout: Layout, H: int, W: int | None = None) -> np.ndarray:
-    """The layout's obstacles on an ``H x W`` grid: bool ``[H, W]``, True = obstacle."""
-    W = H if W is None else W
-    if H < 1 or W < 1:
-        raise ValueError(f"map size must be positive, got {H} x {W}")
-    occ = np.zeros((H, W), bool)
-    r = np.asarray(layout.rects_Kx4, np.float64).reshape(-1, 4)
-    c0, c1 = _span(r[:, 0], r[:, 2], W)
-    r0, r1 = _span(r[:, 1], r[:, 3], H)
-    for a, b, c, d in zip(r0, r1, c0, c1, strict=True):
-        occ[a:b, c:d] = True
-    return occ
-
-
-def trap_interior(layout: Layout, H: int, W: int | None = None) -> np.ndarray:
-    """Free cells inside a bug trap's bounding box: bool ``[H, W]`` (all False without traps).
-
-    The paper's bug-trap problems start inside the trap: a planner must find the way out
-    through the mouth, which uniform sampling does slowly."""
-    W = H if W is None else W
-    occ = rasterise(layout, H, W)
-    xc = (np.arange(W) + 0.5) / W
-    yc = (np.arange(H) + 0.5) / H
-    inside = np.zeros((H, W), bool)
-    for x0, y0, x1, y1, _ in np.asarray(layout.traps_Tx5, np.float64).reshape(-1, 5):
-        inside |= ((yc[:, None] > y0) & (yc[:, None] < y1)) & ((xc[None] > x0) & (xc[None] < x1))
-    return inside & ~occ
-
-
-def _rect(x0: float, y0: float, x1: float, y1: float) -> list[float]:
-    return [min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)]
-
-
-def _wall(along: str, at: float, lo: float, hi: float, t: float) -> list[float]:
-    """A wall of thickness ``t`` centred on the line ``y = at`` (``along="x"``, a horizontal
-    wall from x = lo to hi) or ``x = at`` (``along="y"``, vertical)."""
-    if along == "x":
-        return _rect(lo, at - t / 2, hi, at + t / 2)
-    return _rect(at - t / 2, lo, at + t / 2, hi)
-
-
-def _pieces(lo: float, hi: float, holes: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """``[lo, hi]`` minus the (disjoint) open ``holes``: the solid stretches of a wall."""
-    out, cur = [], lo
-    for a, b in sorted(holes):
-        if a > cur:
-            out.append((cur, a))
-        cur = max(cur, b)
-    if hi > cur:
-        out.append((cur, hi))
-    return out
-
-
-def _no_traps() -> np.ndarray:
-    return np.zeros((0, 5))
-
-
 # ---------------------------------------------------------------------------------------------
 # layouts
 # ---------------------------------------------------------------------------------------------
@@ -191,7 +116,7 @@ def forest_layout(rng: np.random.Generator) -> Layout:
     n = int(rng.integers(10, 31))
     wh = rng.uniform(0.02, 0.12, size=(n, 2))
     xy = rng.uniform(0.0, 1.0, size=(n, 2)) * (1.0 - wh)
-    return Layout(np.concatenate([xy, xy + wh], axis=1), _no_traps())
+    return Layout(np.concatenate([xy, xy + wh], axis=1), no_traps())
 
 
 def _overlaps(box: np.ndarray, boxes: list[np.ndarray], margin: float) -> bool:
@@ -231,10 +156,10 @@ def bugtrap_layout(rng: np.random.Generator) -> Layout:
         traps.append([*box, side])
         x1, y1 = x0 + w, y0 + h
         walls = {
-            0: _rect(x0, y0, x1, y0 + t),  # top
-            1: _rect(x0, y1 - t, x1, y1),  # bottom
-            2: _rect(x0, y0, x0 + t, y1),  # left
-            3: _rect(x1 - t, y0, x1, y1),  # right
+            0: rect(x0, y0, x1, y0 + t),  # top
+            1: rect(x0, y1 - t, x1, y1),  # bottom
+            2: rect(x0, y0, x0 + t, y1),  # left
+            3: rect(x1 - t, y0, x1, y1),  # right
         }
         open_wall = {0: 2, 1: 3, 2: 0, 3: 1}[side]  # open side -> the wall left out
         rects += [r for k, r in walls.items() if k != open_wall]
@@ -284,10 +209,10 @@ def maze_layout(rng: np.random.Generator) -> Layout:
         for c in range(nc):
             # wall below (r, c): the horizontal line y = (r + 1) / nr over column c
             if r + 1 < nr and ((r, c), (r + 1, c)) not in opened:
-                rects.append(_wall("x", (r + 1) / nr, c / nc - t / 2, (c + 1) / nc + t / 2, t))
+                rects.append(wall("x", (r + 1) / nr, c / nc - t / 2, (c + 1) / nc + t / 2, t))
             if c + 1 < nc and ((r, c), (r, c + 1)) not in opened:
-                rects.append(_wall("y", (c + 1) / nc, r / nr - t / 2, (r + 1) / nr + t / 2, t))
-    return Layout(np.array(rects, np.float64).reshape(-1, 4), _no_traps())
+                rects.append(wall("y", (c + 1) / nc, r / nr - t / 2, (r + 1) / nr + t / 2, t))
+    return Layout(np.array(rects, np.float64).reshape(-1, 4), no_traps())
 
 
 def gaps_layout(rng: np.random.Generator) -> Layout:
@@ -323,9 +248,9 @@ def gaps_layout(rng: np.random.Generator) -> Layout:
                 if abs(c2 - centre) >= (w + w2) / 2 + MIN_PASSAGE:
                     holes.append((c2 - w2 / 2, c2 + w2 / 2))
                     break
-        for a, b in _pieces(0.0, 1.0, holes):
-            rects.append(_wall(along, float(pos[i]), a, b, t))
-    return Layout(np.array(rects, np.float64).reshape(-1, 4), _no_traps())
+        for a, b in pieces(0.0, 1.0, holes):
+            rects.append(wall(along, float(pos[i]), a, b, t))
+    return Layout(np.array(rects, np.float64).reshape(-1, 4), no_traps())
 
 
 def rooms_layout(rng: np.random.Generator) -> Layout:
@@ -346,8 +271,8 @@ def rooms_layout(rng: np.random.Generator) -> Layout:
         # keep a stub of wall at both ends: a door flush with a corner reads as a missing wall
         lo_d, hi_d = a + 0.04, b - 0.04 - w
         d0 = float(rng.uniform(lo_d, hi_d)) if hi_d > lo_d else 0.5 * (a + b - w)
-        for p, q in _pieces(lo, hi, [(d0, d0 + w)]):
-            rects.append(_wall(along, at, p, q, t))
+        for p, q in pieces(lo, hi, [(d0, d0 + w)]):
+            rects.append(wall(along, at, p, q, t))
 
     for i in range(1, nr):  # horizontal lines, one stretch per room column
         for j in range(nc):
@@ -355,85 +280,7 @@ def rooms_layout(rng: np.random.Generator) -> Layout:
     for j in range(1, nc):  # vertical lines, one stretch per room row
         for i in range(nr):
             wall_with_door("y", float(xs[j]), float(ys[i]), float(ys[i + 1]))
-    return Layout(np.array(rects, np.float64).reshape(-1, 4), _no_traps())
-
-
-# ---------------------------------------------------------------------------------------------
-# the fixed family: hand-made maps on a design grid
-# ---------------------------------------------------------------------------------------------
-
-FIXED_MAPS = ("wall_gap", "bug_trap", "narrow_passage", "forest_20", "two_walls", "forest_30",
-              "open", "forest_10")  # the benchmark's order: its problem b uses map b % 8
-FIXED_DESIGN_SIZE = 64
-
-# obstacle rectangles (c0, r0, c1, r1) in design cells, half-open
-_FIXED_CELLS = {
-    "wall_gap": [(30, 0, 34, 8), (30, 14, 34, 64)],
-    "bug_trap": [(16, 16, 40, 18), (16, 46, 40, 48), (38, 16, 40, 48),  # top, bottom, back
-                 (16, 16, 18, 24), (16, 40, 18, 48)],  # the lips either side of the mouth
-    "narrow_passage": [(29, 0, 35, 38), (29, 40, 35, 64)],
-    "two_walls": [(21, 0, 24, 48), (42, 16, 45, 64)],
-    "open": [],
-}
-_FIXED_FORESTS = {"forest_20": (0.20, 1), "forest_30": (0.30, 2), "forest_10": (0.10, 3)}
-_FIXED_TRAPS = {"bug_trap": [(16, 16, 40, 48, 0)]}  # bounding box, open side 0 = left
-_FIXED_REGIONS = {"bug_trap": ((20, 20, 36, 44), (56, 0, 64, 64))}  # start, goal
-
-
-def _design(cells) -> np.ndarray:
-    """Rectangles in design cells as fractions of the side: float64 ``[K, 4]``."""
-    return np.array(cells, np.float64).reshape(-1, 4) / FIXED_DESIGN_SIZE
-
-
-def _forest_cells(density: float, seed: int) -> list[tuple[int, int, int, int]]:
-    """Blocks of 2..8 design cells a side, placed by ``seed``, until ``density`` of the design
-    grid is blocked (the draws are the benchmark's old generator's, so its maps keep their
-    bytes)."""
-    n = FIXED_DESIGN_SIZE
-    rng = np.random.default_rng(seed)
-    occ = np.zeros((n, n), bool)
-    out = []
-    while occ.mean() < density:
-        h, w = rng.integers(2, 9, size=2)
-        r, c = rng.integers(0, n - h + 1), rng.integers(0, n - w + 1)
-        occ[r : r + h, c : c + w] = True
-        out.append((int(c), int(r), int(c + w), int(r + h)))
-    return out
-
-
-@functools.cache
-def fixed_layout(name: str) -> Layout:
-    """The layout of the fixed map ``name`` (one of ``FIXED_MAPS``)."""
-    if name not in FIXED_MAPS:
-        raise ValueError(f"unknown fixed map {name!r}; the fixed maps are {FIXED_MAPS}")
-    cells = _FIXED_CELLS[name] if name in _FIXED_CELLS else _forest_cells(*_FIXED_FORESTS[name])
-    traps = np.array(_FIXED_TRAPS.get(name, []), np.float64).reshape(-1, 5)
-    traps[:, :4] /= FIXED_DESIGN_SIZE
-    lay = Layout(_design(cells), traps)
-    lay.rects_Kx4.flags.writeable = lay.traps_Tx5.flags.writeable = False  # shared by the cache
-    return lay
-
-
-def fixed_family_layout(rng: np.random.Generator) -> Layout:
-    """One of the fixed maps, picked by ``rng``: the family as a distribution, for code that
-    draws maps by key."""
-    return fixed_layout(FIXED_MAPS[int(rng.integers(len(FIXED_MAPS)))])
-
-
-def fixed_maps(H: int = FIXED_DESIGN_SIZE, W: int | None = None) -> list[tuple[str, np.ndarray]]:
-    """Every fixed map as ``(name, occ bool [H, W])``, in ``FIXED_MAPS`` order."""
-    return [(name, rasterise(fixed_layout(name), H, W)) for name in FIXED_MAPS]
-
-
-def fixed_regions(name: str, H: int, W: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Where problems on the fixed map ``name`` start and end: free cells, bool ``[H, W]`` each.
-    Every free cell, except on the bug trap: inside its cup, and the right eighth of the map."""
-    free = ~rasterise(fixed_layout(name), H, W)
-    if name not in _FIXED_REGIONS:
-        return free, free.copy()
-    start, goal = (rasterise(Layout(_design(r), _no_traps()), H, W) & free
-                   for r in _FIXED_REGIONS[name])
-    return start, goal
+    return Layout(np.array(rects, np.float64).reshape(-1, 4), no_traps())
 
 
 _LAYOUTS = {

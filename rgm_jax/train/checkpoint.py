@@ -23,9 +23,9 @@ import numpy as np
 import orbax.checkpoint as ocp
 from flax import serialization
 
-from rgm_jax import train
 from rgm_jax.io_utils import sha256, write_json_atomic
-from rgm_jax.train import Hyper, ModelConfig, TrainState
+from rgm_jax.train.config import Hyper, ModelConfig
+from rgm_jax.train.step import TrainState, init_state, optimizer
 
 _OPT = ("g_opt", "d1_opt", "d2_opt")
 
@@ -44,7 +44,7 @@ def _to_tree(state: TrainState, optimizer: bool = True) -> dict:
 
 
 def _abstract_tree(config: ModelConfig, hyper: Hyper) -> tuple[TrainState, dict]:
-    like = jax.eval_shape(lambda k: train.init_state(k, config, hyper), jax.random.key(0))
+    like = jax.eval_shape(lambda k: init_state(k, config, hyper), jax.random.key(0))
     raw = like.replace(key=jax.eval_shape(jax.random.key_data, like.key))
     return like, serialization.to_state_dict(raw)
 
@@ -52,7 +52,7 @@ def _abstract_tree(config: ModelConfig, hyper: Hyper) -> tuple[TrainState, dict]
 def _from_tree(tree: dict, config: ModelConfig, hyper: Hyper) -> TrainState:
     like, _ = _abstract_tree(config, hyper)
     if _OPT[0] not in tree:  # saved without optimizer states: Adam restarts from zero moments
-        adam = train.optimizer(hyper.as_arrays())
+        adam = optimizer(hyper.as_arrays())
         tree = {**tree, **{k: serialization.to_state_dict(adam.init(tree[k[:-4] + "_params"]))
                            for k in _OPT}}
     st = serialization.from_state_dict(like, tree)

@@ -1,7 +1,8 @@
 """Ground-truth heuristics: the union of 50 RRT paths (the paper) or the near-optimal corridor.
 
-Both return bool masks ``[P, H, W]`` at the planning resolution; ``to_model_res`` brings a mask
-to the network's resolution. Every mask pixel is free and the mask joins start and goal.
+Both return bool masks ``[P, H, W]`` at the planning resolution (``encodings.to_model_res``
+brings a mask to the network's resolution). Every mask pixel is free and the mask joins start
+and goal.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import numpy as np
 import scipy.ndimage
 
 from rgm_jax import geometry
-from rgm_jax.planner import PlannerConfig, plan_batch
+from rgm_jax.planner.batch import run
+from rgm_jax.planner.config import PlannerConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,7 +29,8 @@ class GroundTruthConfig:
     only if at least ``min_success`` of its runs found a path within the budget (its mask is the
     union of those paths); the others are dropped and reported with their success rate.
 
-    ``downsample``: how a mask planned on a finer grid reaches the model's (``to_model_res``).
+    ``downsample``: how a mask planned on a finer grid reaches the model's
+    (``encodings.to_model_res``).
     "area" averages, so a one-cell path on a 201 grid comes out at 0.16-0.30 on a 64 grid and
     passes ``> 0.5`` only where paths overlap; "max" marks every model cell a path crosses.
     """
@@ -101,11 +104,17 @@ def rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig = GroundTr
     tail = P % blk
     pad = np.r_[np.arange(P), np.full((-tail % 16) if tail else 0, P - 1)]
     keys = jnp.concatenate([keys, keys[:, pad[P:]]], axis=1)
-    starts, goals = np.asarray(start_Px2)[pad], np.asarray(goal_Px2)[pad]
-    parts = [jax.device_get(plan_batch(occ[pad[i:i + blk]], starts[i:i + blk],
-                                       goals[i:i + blk], None, keys[:, i:i + blk],
-                                       cfg.planner(H, W)))
-             for i in range(0, len(pad), blk)]
+    # The problems are valid by construction (``problems.sample_problems`` checked them), so
+    # the planner's core is called past its front door's host checks.
+    starts = jnp.asarray(np.asarray(start_Px2, np.float32)[pad])
+    goals = jnp.asarray(np.asarray(goal_Px2, np.float32)[pad])
+    parts = []
+    for i in range(0, len(pad), blk):
+        sl = pad[i:i + blk]
+        opt = jnp.full((len(sl),), jnp.inf, jnp.float32)
+        parts.append(jax.device_get(run(jnp.asarray(occ[sl]), starts[i:i + blk],
+                                        goals[i:i + blk], None, keys[:, i:i + blk], opt,
+                                        cfg.planner(H, W))))
     res = jax.tree.map(lambda *x: np.concatenate(x, axis=1)[:, :P], *parts)
     ok = res.success & (res.path_len <= cfg.max_path)
     rate = ok.mean(axis=0)
@@ -134,28 +143,6 @@ def compute(occ_PxHxW, start_Px2, goal_Px2, key, cfg: GroundTruthConfig):
     if cfg.method == "rrt50":
         return rrt50(occ_PxHxW, start_Px2, goal_Px2, key, cfg)
     return corridor(occ_PxHxW, start_Px2, goal_Px2, cfg)
-
-
-def to_model_res(x_PxHxW: np.ndarray, size: int, mode: str = "area") -> np.ndarray:
-    """Masks or maps ``[P, H, W]`` at ``[P, size, size]``, float32 in [0, 1] (H, W >= size).
-
-    "area": antialiased (area-weighted) resampling. "max": each model cell takes the largest
-    value of the fine cells whose centres it contains (the fine cells partition the model
-    cells, so every fine cell that is set sets exactly one model cell)."""
-    x = np.asarray(x_PxHxW, np.float32)
-    if mode not in ("area", "max"):
-        raise ValueError(f"to_model_res mode={mode!r}: 'area' or 'max'")
-    if x.shape[1:] == (size, size):
-        return x
-    if mode == "max":
-        if min(x.shape[1:]) < size:
-            raise ValueError(f"to_model_res: max-pooling needs a grid at least {size} cells a "
-                             f"side, got {x.shape[1:]}")
-        firsts = [np.searchsorted((np.arange(n) + 0.5) * size / n, np.arange(size))
-                  for n in x.shape[1:]]
-        return np.maximum.reduceat(np.maximum.reduceat(x, firsts[0], axis=1), firsts[1], axis=2)
-    y = jax.image.resize(jnp.asarray(x), (x.shape[0], size, size), "linear", antialias=True)
-    return np.clip(np.asarray(y), 0.0, 1.0)
 
 
 def connects(mask_HxW: np.ndarray, start_2, goal_2, connectivity: int = 8) -> bool:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from flax import struct
 
-from rgm_jax.stats import Estimate, Speedup
+from rgm_jax.evaluate.stats import Estimate, Speedup
 
 
 @struct.dataclass

@@ -1,9 +1,8 @@
 """Inference: from a map, a start and a goal to a trained model's heuristic.
 
-The model's input encoding lives here (``model_maps``: a map at the model's size, its walls
-and gaps kept; ``state_images``: start and goal as disks), as do its T outputs for a batch
-(``predict``, on ``train.generate_jit``) and the heuristic for one map of any size
-(``heuristic_for``). Training builds its batches with the same ``state_images``.
+The model's T outputs for a batch (``predict``, on ``train.generate_jit``) and the heuristic
+for one map of any size (``heuristic_for``), through the encodings the dataset and training use
+(``rgm_jax.encodings``).
 """
 
 from __future__ import annotations
@@ -11,40 +10,9 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from rgm_jax import geometry, ground_truth, problems
-from rgm_jax.train import TrainState, generate_jit
-
-
-def model_maps(occ_BxHxW, size: int) -> np.ndarray:
-    """Maps ``[B, H, W]`` (True = obstacle) at the model's ``size``: bool ``[B, size, size]``.
-    A finer map is coarsened with its walls and gaps kept (``geometry.coarse_occupancy``: a
-    one-cell wall at 201 stays a wall at 64, a one-cell gap stays open); a coarser one is
-    area-resampled, an obstacle where it is above one half."""
-    occ = np.asarray(occ_BxHxW, bool)
-    if occ.shape[1:] == (size, size):
-        return occ
-    if min(occ.shape[1:]) >= size:
-        return np.stack([geometry.coarse_occupancy(o, size)[0] for o in occ])
-    return ground_truth.to_model_res(occ, size) > 0.5
-
-
-def model_points(p_Bx2, shape_HW: tuple[int, int], size: int) -> np.ndarray:
-    """Points ``(x, y)`` on a map of ``shape_HW`` in the cells of the model's ``size x size``
-    input, which the map is resampled to (stretched, where it is not square)."""
-    H, W = shape_HW
-    return np.asarray(p_Bx2, np.float64) * np.array([size / W, size / H])
-
-
-def state_images(start_Bx2, goal_Bx2, size: int, radius: float) -> np.ndarray:
-    """Start and goal as disks of ``radius`` cells: float32 ``[B, size, size, 2]``."""
-    c = np.arange(size, dtype=np.float32) + 0.5  # cell centres
-    out = []
-    for p in (np.asarray(start_Bx2, np.float32), np.asarray(goal_Bx2, np.float32)):
-        d2 = (c[None, None, :] - p[:, 0, None, None]) ** 2 + (
-            c[None, :, None] - p[:, 1, None, None]
-        ) ** 2
-        out.append((d2 <= radius * radius).astype(np.float32))
-    return np.stack(out, axis=-1)
+from rgm_jax.data import problems
+from rgm_jax.encodings import model_maps, model_points, state_images
+from rgm_jax.train.step import TrainState, generate_jit
 
 
 def predict(state: TrainState, maps_BxSxS, start_Bx2, goal_Bx2, key, *,

@@ -22,10 +22,19 @@ import jax.numpy as jnp
 import numpy as np
 
 from rgm_jax import data as data_lib
-from rgm_jax import train
-from rgm_jax.checkpoint import Checkpoints
 from rgm_jax.io_utils import to_json, write_json_atomic
-from rgm_jax.train import Hyper, ModelConfig, TrainState
+from rgm_jax.train.checkpoint import Checkpoints
+from rgm_jax.train.config import Hyper, ModelConfig
+from rgm_jax.train.step import (
+    GUARDED,
+    STEP_COMPILER_OPTIONS,
+    TrainState,
+    generate,
+    generate_jit,
+    guarded_step_jit,
+    init_state,
+    recompute_stats,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,7 +96,7 @@ def _eval_fn(state: TrainState, batch: dict, key: jax.Array) -> dict:
     """Scores of the T outputs on a fixed held-out batch, eval-mode BatchNorm: per step t,
     pixel BCE, IoU of (h > 0.5) with (ground truth > 0.5), recall of the ground truth, and the
     share of the heuristic's mass on obstacles (the safety the paper's D1 judges)."""
-    h = train.generate(state, batch["map"], batch["state"], key)  # [T, B, s, s, 1]
+    h = generate(state, batch["map"], batch["state"], key)  # [T, B, s, s, 1]
     gt, occ = batch["heuristic"][None] > 0.5, batch["map"][None] > 0.5
     p = jnp.clip(h, 1e-6, 1 - 1e-6)
     y = batch["heuristic"][None]
@@ -101,7 +110,7 @@ def _eval_fn(state: TrainState, batch: dict, key: jax.Array) -> dict:
     return dict(bce_t=bce, iou_t=iou, recall_t=recall, on_obstacles_t=on_obst)
 
 
-_eval_jit = jax.jit(_eval_fn, compiler_options=train.STEP_COMPILER_OPTIONS)  # generate_jit's
+_eval_jit = jax.jit(_eval_fn, compiler_options=STEP_COMPILER_OPTIONS)  # generate_jit's
 
 
 def _held_out(d: dict, n: int, radius: float) -> dict:
@@ -110,13 +119,13 @@ def _held_out(d: dict, n: int, radius: float) -> dict:
     return next(data_lib.batches(d, jax.random.key(12345), n, disk_radius=radius))
 
 
-def _resolved(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, manifest) -> dict:
+def _resolved(run: RunConfig, model: ModelConfig, hyper: Hyper, ds: data_lib.Dataset) -> dict:
     return dict(
         run=dataclasses.asdict(run),
         model=model.to_json(),
         hyper={k: float(v) for k, v in dataclasses.asdict(hyper).items()},
-        data=dict(dir=str(Path(data_dir).absolute()), name=manifest["config"]["name"],
-                  seed=manifest["seed"], resolution=manifest["resolution"]),
+        data=dict(dir=str(ds.root.absolute()), name=ds.name, seed=ds.seed,
+                  resolution=dict(plan=ds.plan_res, model=ds.model_res)),
     )
 
 
@@ -175,7 +184,7 @@ def _save_figure(path: Path, state: TrainState, ev: dict, key, step: int) -> Non
     from rgm_jax import viz
 
     n = min(4, ev["map"].shape[0])
-    h = np.asarray(train.generate_jit(state, ev["map"][:n], ev["state"][:n], key))[..., 0]
+    h = np.asarray(generate_jit(state, ev["map"][:n], ev["state"][:n], key))[..., 0]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     viz.save_recurrent_figure(tmp, ev["map"][:n, ..., 0], ev["state"][:n], h,
@@ -196,19 +205,14 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
     from tqdm import tqdm
 
     out = Path(out)
-    man_path = Path(data_dir) / "manifest.json"
-    if not man_path.exists():
-        raise FileNotFoundError(f"{man_path}: no dataset here (build one: rgm-jax data build)")
-    manifest = json.loads(man_path.read_text())
-    train_fams = tuple(manifest["config"]["split"]["train"])
-    d_train = data_lib.load(data_dir, "train")
+    ds = data_lib.open(data_dir)
+    d_train = ds.load("train")
     check_data(d_train, model, data_dir)
     # The monitor watches the validation split; a dataset without one (small_v1) falls back to
     # its test split, then to training problems. config.json records which (``monitor_split``).
-    splits = {s["split"] for s in manifest["shards"]}
-    monitor_split = next((s for s in ("val", "test") if s in splits), "train")
+    monitor_split = next((s for s in ("val", "test") if s in ds.splits), "train")
     try:
-        d_eval = data_lib.load(data_dir, monitor_split, families=train_fams)
+        d_eval = ds.load(monitor_split, families=ds.train_families)
     except ValueError:  # no held-out problems of the training families: watch training ones
         d_eval, monitor_split = d_train, "train"
     if run.batch_size > len(d_train["start"]):
@@ -217,7 +221,7 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
 
     if run.batch_size % devices:
         raise ValueError(f"batch_size={run.batch_size} does not divide over devices={devices}")
-    resolved = _resolved(run, model, hyper, data_dir, manifest)
+    resolved = _resolved(run, model, hyper, ds)
     cfg_path = out / "config.json"
     if cfg_path.exists():
         if not resume:
@@ -233,11 +237,11 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
     if resume and ck.latest_step() is not None:
         state, _ = ck.restore()
     else:
-        state = train.init_state(k_init, model, hyper)
+        state = init_state(k_init, model, hyper)
     start = int(state.step)
-    step_fn, place = train.guarded_step_jit, lambda b: b
+    step_fn, place = guarded_step_jit, lambda b: b
     if devices > 1:
-        from rgm_jax import distributed
+        from rgm_jax.train import distributed
 
         mesh = distributed.data_mesh(devices)
         step_fn = distributed.sharded_step(mesh)
@@ -263,7 +267,7 @@ def fit(run: RunConfig, model: ModelConfig, hyper: Hyper, data_dir, out, *,
                     n_timed, t_timed = n_timed + 1, t_timed + time.perf_counter() - t0
                     rate = n_timed * run.batch_size / t_timed
                 if not m["finite"].all():
-                    bad = [k for k, f in zip(train.GUARDED, m["finite"], strict=True) if not f]
+                    bad = [k for k, f in zip(GUARDED, m["finite"], strict=True) if not f]
                     where = ck.save(state, run=resolved["run"])
                     raise NonFiniteLoss(
                         f"step {step}: {bad[0]} = {float(m[bad[0]])} (not finite; also "
@@ -313,7 +317,7 @@ def recomputed_stats(run_dir, batches: int):
         it = data_lib.batches(d, jax.random.key(0), run["batch_size"],
                               disk_radius=run["disk_radius"])
         stacked = jax.tree.map(lambda *x: np.stack(x), *[next(it) for _ in range(batches)])
-        state = train.recompute_stats(state, stacked, jax.random.key(1))
+        state = recompute_stats(state, stacked, jax.random.key(1))
         return state, dict(recomputed_stats=dict(batches=batches,
                                                  batch_size=run["batch_size"]))
 
