@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).parent
-sys.path.insert(0, str(HERE))  # bench_model's helpers (a script beside this one)
+sys.path.insert(0, str(HERE))  # model_bench/, a package beside this script
+from model_bench import harness  # noqa: E402  (the model benchmarks' batch and timing)
 
 FULL = dict(planner_B=(64, 256, 1024, 4096), planner_iterations=2000, presets=("tiny", "small",
             "paper"), batch=8, steps=5, sweep_k=4, train_preset="paper", train_steps=200)
@@ -70,7 +71,6 @@ def planner_part(p: dict) -> dict:
 def train_part(p: dict) -> dict:
     """Per preset: one train step (compile, median step time, samples/s) and a K-member sweep
     against K sequential steps."""
-    import bench_model
     import jax
     import jax.numpy as jnp
 
@@ -80,12 +80,12 @@ def train_part(p: dict) -> dict:
     for name in p["presets"]:
         cfg = train.PRESETS[name]
         batch = {k: jnp.asarray(v)
-                 for k, v in bench_model._synthetic_batch(p["batch"], cfg.size).items()}
-        one = bench_model._compile_and_time(train.train_step_jit,
-                                            train.init_state(jax.random.key(0), cfg), batch,
-                                            p["steps"])
+                 for k, v in harness.synthetic_batch(p["batch"], cfg.size).items()}
+        one = harness.compile_and_time(train.train_step_jit,
+                                       train.init_state(jax.random.key(0), cfg), batch,
+                                       p["steps"])
         K = p["sweep_k"]
-        _, by = bench_model.time_sweep_strategies(cfg, batch, K, p["steps"])
+        _, by = harness.time_sweep_strategies(cfg, batch, K, p["steps"])
         seq_s = by.pop("sequential")["step_s"]  # K single steps, timed beside the members'
         sw = by[train.sweep_strategy()]
         out[name] = dict(batch=p["batch"], step_s=one["step_s"], compile_s=one["compile"]
@@ -101,7 +101,6 @@ def train_part(p: dict) -> dict:
 def training_part(p: dict) -> dict:
     """``train_steps`` steps of one preset on fresh synthetic batches: wall time, the rate
     after the first (compiling) step, and whether every loss stayed finite."""
-    import bench_model
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -114,7 +113,7 @@ def training_part(p: dict) -> dict:
     finite, t1 = True, None
     for i in range(p["train_steps"]):
         b = {k: jnp.asarray(v)
-             for k, v in bench_model._synthetic_batch(p["batch"], cfg.size, seed=i).items()}
+             for k, v in harness.synthetic_batch(p["batch"], cfg.size, seed=i).items()}
         state, m = train.train_step_jit(state, b)
         finite &= bool(np.isfinite(float(m["g_loss"])))
         if i == 0:
@@ -137,7 +136,6 @@ def conv_forms_part(p: dict) -> dict:
     With ``forms_together`` one step with every field switched instead."""
     import dataclasses
 
-    import bench_model
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -148,7 +146,7 @@ def conv_forms_part(p: dict) -> dict:
     for name in p["presets"]:
         cfg = train.PRESETS[name]
         batch = {k: jnp.asarray(v)
-                 for k, v in bench_model._synthetic_batch(p["batch"], cfg.size).items()}
+                 for k, v in harness.synthetic_batch(p["batch"], cfg.size).items()}
         runs = {}
         configs = {"shipped": cfg}
         others = {field: next(f for f in forms if f != getattr(cfg, field))

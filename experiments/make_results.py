@@ -320,39 +320,40 @@ SECTIONS = [
      "RRT*'s success at a first path and at 5 % of the optimum against the budget, on the "
      "validation split of the `small` dataset (corridor build): the evaluation's budget is "
      "the smallest at which every family but mazes reaches 5 % in at least 90 % of runs."),
-    ("Model train-step cost", "python experiments/bench_model.py", "model_bench.md", [],
-     "With the PyTorch peer (`experiments/torch_peer.py`) where torch is installed."),
+    ("Model train-step cost", "python experiments/model_bench/bench_model.py", "model_bench.md", [],
+     "With the PyTorch peer (`experiments/model_bench/torch_peer.py`) where torch is installed."),
     ("The train step against variants that undo one of its choices",
-     "python experiments/step_variants.py --rounds 7", "step_variants.md", [],
+     "python experiments/model_bench/step_variants.py --rounds 7", "step_variants.md", [],
      "The step as `train.py` compiles it against XLA's defaults, JAX's own derivative of "
      "BatchNorm and the discriminators' stride-2 convolutions unfolded (docs/model.md, \"XLA "
      "options\", \"BatchNorm's gradient\" and \"Stride-2 convolutions\")."),
     ("Each convolution against PyTorch's",
-     "python experiments/conv_layers.py --presets small,paper --rounds 11", "conv_layers.md", [],
+     "python experiments/model_bench/conv_layers.py --presets small,paper --rounds 11",
+     "conv_layers.md", [],
      "Every convolution kind of a preset alone at its shape in the step, forward pass and both "
      "gradients, XLA's kernel (and the thin convolutions' taps) against oneDNN's "
      "(docs/model.md, \"Each convolution against PyTorch's\")."),
     ("Thin convolutions by taps against XLA's: the train step",
-     "python experiments/step_variants.py --presets small,paper --rounds 15 --variants "
+     "python experiments/model_bench/step_variants.py --presets small,paper --rounds 15 --variants "
      "\"direct thin convs\" --out experiments/results/thin_conv/step",
      "thin_conv/step/step_variants.md", [], "docs/model.md, \"Thin convolutions\"."),
     ("Thin convolutions by taps against XLA's: G's forward pass",
-     "python experiments/step_variants.py --program generate --presets small,paper --rounds 21 "
-     "--variants \"direct thin convs\" --out experiments/results/thin_conv/generate",
+     "python experiments/model_bench/step_variants.py --program generate --presets small,paper "
+     "--rounds 21 --variants \"direct thin convs\" --out experiments/results/thin_conv/generate",
      "thin_conv/generate/step_variants.md", [],
      "`train.generate`, the heuristic that inference and the planner read, compiled with XLA's "
      "defaults as it then was; `thin_conv/generate_jit/step_variants.md` has `small` with the "
      "step's compiler options, as `generate_jit` compiles it."),
     ("G's inference (`train.generate`) with the step's compiler options against XLA's defaults",
-     "python experiments/step_variants.py --program generate --presets small,paper --rounds 21 "
-     "--variants \"XLA defaults\" --out experiments/results/generate_options",
+     "python experiments/model_bench/step_variants.py --program generate --presets small,paper "
+     "--rounds 21 --variants \"XLA defaults\" --out experiments/results/generate_options",
      "generate_options/step_variants.md", [],
      "`generate_options/batch64/step_variants.md` has `small` at batch 64 (docs/model.md, "
      "\"XLA options\")."),
-    ("The train step's parts against PyTorch", "python experiments/step_parts.py",
+    ("The train step's parts against PyTorch", "python experiments/model_bench/step_parts.py",
      "step_parts.md", [], "Whole networks timed in both frameworks side by side, where the "
      "thunk profile below undercounts the convolutions (docs/model.md)."),
-    ("Where the train step's time goes", "python experiments/profile_step.py",
+    ("Where the train step's time goes", "python experiments/model_bench/profile_step.py",
      "profile_step.md", [], "Every XLA:CPU thunk of the profiled steps, matched to the HLO "
      "instruction and the layer it came from (docs/model.md)."),
     ("Data-parallel scaling (CPU simulation) and the paper preset per device",

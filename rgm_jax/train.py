@@ -505,10 +505,10 @@ def guarded_train_step(state: TrainState, batch: dict) -> tuple[TrainState, dict
 # XLA options for the model's compiled programs: the training steps and ``generate_jit``.
 # XLA:CPU's YNNPACK fusions off: its own convolution and loop kernels ran them faster on the
 # 2-core CPU (YNNPACK's ran G's inference on one core), and float32 sums in them round
-# differently (docs/model.md, "XLA options"; experiments/step_variants.py). An ``xla_cpu_*``
-# option is read by the CPU compiler alone. A jit with compiler options cannot be nested in
-# another jit, so the functions a caller may jit again (``train_step``, ``generate``) stay
-# plain and their ``*_jit`` twins carry the options.
+# differently (docs/model.md, "XLA options"; experiments/model_bench/step_variants.py). An
+# ``xla_cpu_*`` option is read by the CPU compiler alone. A jit with compiler options cannot be
+# nested in another jit, so the functions a caller may jit again (``train_step``,
+# ``generate``) stay plain and their ``*_jit`` twins carry the options.
 STEP_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 

@@ -1,6 +1,6 @@
-"""experiments/torch_peer.py, the PyTorch peer of the train step (the ``bench-torch`` extra):
-the same parameter counts as the Flax networks per preset, and a step that trains. JAX's side is
-shapes only (``jax.eval_shape``): nothing here compiles the JAX train step."""
+"""experiments/model_bench/torch_peer.py, the PyTorch peer of the train step (the ``bench-torch``
+extra): the same parameter counts as the Flax networks per preset, and a step that trains. JAX's
+side is shapes only (``jax.eval_shape``): nothing here compiles the JAX train step."""
 
 import importlib.util
 import re
@@ -17,8 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _script(name):
-    """experiments/<name>.py as a module (a script, not part of the package)."""
-    spec = importlib.util.spec_from_file_location(f"_{name}", ROOT / "experiments" / f"{name}.py")
+    """experiments/model_bench/<name>.py as a module (a script, not part of the package)."""
+    path = ROOT / "experiments" / "model_bench" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"_{name}", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -1,7 +1,7 @@
 """Every convolution of a preset, one at a time, XLA:CPU against PyTorch's oneDNN: the kernels.
 
     pip install -e '.[bench-torch]'
-    python experiments/conv_layers.py [--presets small] [--batch 8] [--rounds 11]
+    python experiments/model_bench/conv_layers.py [--presets small] [--batch 8] [--rounds 11]
 
 The train step is bound by its convolutions (``profile_step.py``, ``step_parts.py``), so this
 times each kind of convolution the preset's networks run, alone, at its shape in the step, in
@@ -32,7 +32,9 @@ import numpy as np
 
 from rgm_jax import machine
 
-RESULTS = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: model_bench, a package
+from model_bench import harness  # noqa: E402
+
 PASSES = ("forward", "input gradient", "weight gradient")
 
 
@@ -157,9 +159,9 @@ def markdown(d: dict) -> str:
     r0 = d["rows"][0]
     lines = ["# Each convolution alone, XLA:CPU against PyTorch (oneDNN)\n",
              f"{d['date']}, {machine.one_line(r0['machine'])}, torch {r0['torch']} "
-             f"({r0['torch_threads']} threads). `python experiments/conv_layers.py`: every "
-             "convolution kind of the preset at its shape in the step (G at batch x T samples, "
-             "D's heuristic branch and trunk at batch x (T + 1), its condition branch at "
+             f"({r0['torch_threads']} threads). `python experiments/model_bench/conv_layers.py`: "
+             "every convolution kind of the preset at its shape in the step (G at batch x T "
+             "samples, D's heuristic branch and trunk at batch x (T + 1), its condition branch at "
              "batch), one at a time; XLA: `conv_general_dilated` with the train step's "
              "compiler options; taps: `models/thin_conv.py`, what the step runs for those "
              "rows; oneDNN: PyTorch's. Medians of n = rounds calls, in ms; speed = oneDNN's "
@@ -191,7 +193,7 @@ def main(argv=None) -> None:
     ap.add_argument("--presets", default="small")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--rounds", type=int, default=11)
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=harness.RESULTS)
     a = ap.parse_args(argv)
     try:
         import torch  # noqa: F401

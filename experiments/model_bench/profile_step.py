@@ -1,7 +1,7 @@
 """Where XLA spends a model preset's train step: a per-op profile of ``train.train_step_jit``.
 
-    python experiments/profile_step.py [--presets tiny,small,paper] [--batch 8] [--steps 3]
-        [--out experiments/results]
+    python experiments/model_bench/profile_step.py [--presets tiny,small,paper] [--batch 8]
+        [--steps 3] [--out experiments/results]
 
 Per preset (each in a process of its own): compile, one warm-up step, then ``--steps`` steps
 under ``jax.profiler.trace``. On XLA:CPU every executed thunk (a convolution, a dot, a fusion,
@@ -33,8 +33,10 @@ from pathlib import Path
 
 from rgm_jax import machine
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: model_bench, a package
+from model_bench import harness  # noqa: E402
+
 MARK = "PROFILE_STEP_JSON "
-RESULTS = Path(__file__).parent / "results"
 
 # (pattern in op_name, layer class), first match wins; the generator's and discriminators'
 # module names (models/generator.py, models/discriminator.py)
@@ -94,13 +96,10 @@ def profile_one(name: str, a) -> dict:
     import jax
     import jax.numpy as jnp
 
-    sys.path.insert(0, str(Path(__file__).parent))
-    import bench_model
-
     from rgm_jax import train
 
     cfg = train.PRESETS[name]
-    batch = {k: jnp.asarray(v) for k, v in bench_model._synthetic_batch(a.batch, cfg.size).items()}
+    batch = {k: jnp.asarray(v) for k, v in harness.synthetic_batch(a.batch, cfg.size).items()}
     state = train.init_state(jax.random.key(0), cfg)
     opts = {} if a.xla_defaults else train.step_compiler_options()
     compiled = jax.jit(train.train_step).lower(state, batch).compile(compiler_options=opts)
@@ -143,10 +142,10 @@ def profile_one(name: str, a) -> dict:
 
 def write_md(path: Path, d: dict) -> None:
     lines = ["# Where the train step's time goes (XLA thunk profile)\n",
-             f"{d['date']}. `python experiments/profile_step.py`; per preset: batch, median wall "
-             "time of the profiled steps, summed thunk time per step (thunks can overlap on "
-             "the CPU's threads), shares of the summed thunk time. One process per preset; "
-             "n = the profiled steps.\n"]
+             f"{d['date']}. `python experiments/model_bench/profile_step.py`; per preset: batch, "
+             "median wall time of the profiled steps, summed thunk time per step (thunks can "
+             "overlap on the CPU's threads), shares of the summed thunk time. One process per "
+             "preset; n = the profiled steps.\n"]
     for r in d["presets"].values():
         if "error" in r:
             lines.append(f"\n{r.get('preset', '?')}: {r['error']}")
@@ -172,7 +171,7 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--steps", type=int, default=3, help="profiled steps after a warm-up")
     ap.add_argument("--top", type=int, default=15, help="thunks listed one by one")
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=harness.RESULTS)
     ap.add_argument("--xla-defaults", action="store_true",
                     help="compile without train.STEP_COMPILER_OPTIONS (writes "
                          "profile_step_xla_defaults.*)")

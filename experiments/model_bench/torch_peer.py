@@ -30,6 +30,7 @@ import math
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -38,8 +39,8 @@ from torch import nn
 
 from rgm_jax import train
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the scripts beside this one
-from bench_model import _synthetic_batch as synthetic_batch  # noqa: E402  (the JAX bench's batch)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: model_bench, a package
+from model_bench import harness  # noqa: E402  (the JAX benchmarks' batch)
 
 CL = torch.channels_last
 
@@ -363,7 +364,7 @@ class TrainStep:
         self.hp = {f.name: float(getattr(hyper, f.name)) for f in dataclasses.fields(hyper)}
         self.nets = build(cfg, channels_last)
         fmt = CL if channels_last else torch.contiguous_format
-        nb = batch if batch is not None else synthetic_batch(B, cfg.size)
+        nb = batch if batch is not None else harness.synthetic_batch(B, cfg.size)
         self.m, self.q, self.real = (
             torch.from_numpy(np.asarray(nb[k], np.float32)).permute(0, 3, 1, 2)
             .contiguous(memory_format=fmt) for k in ("map", "state", "heuristic"))
@@ -427,8 +428,8 @@ class TrainStep:
 
 
 def make_step(cfg: train.ModelConfig, hyper: train.Hyper, B: int, **kw) -> TrainStep:
-    """A callable running one full train step on ``synthetic_batch(B, cfg.size)`` (or
-    ``batch=``, bench_model's NHWC dict); keywords go to ``TrainStep``."""
+    """A callable running one full train step on ``harness.synthetic_batch(B, cfg.size)`` (or
+    ``batch=``, an NHWC dict like it); keywords go to ``TrainStep``."""
     return TrainStep(cfg, hyper, B, **kw)
 
 

@@ -1,7 +1,7 @@
 """The train step's parts, JAX against the PyTorch peer, timed side by side: where the gap is.
 
     pip install -e '.[bench-torch]'
-    python experiments/step_parts.py [--presets small,paper] [--batch 8] [--rounds 5]
+    python experiments/model_bench/step_parts.py [--presets small,paper] [--batch 8] [--rounds 5]
 
 XLA:CPU's thunk profile (``profile_step.py``) undercounts the convolutions, which hand their
 work to a thread pool, so it cannot say which network is slow. This times whole networks
@@ -31,7 +31,9 @@ import numpy as np
 
 from rgm_jax import machine
 
-RESULTS = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: model_bench, a package
+from model_bench import harness  # noqa: E402
+
 PARTS = ("G forward", "G forward + backward", "D1 forward", "D1 forward + backward",
          "D1 backward to its input", "whole step")
 
@@ -93,7 +95,8 @@ def _jax_parts(cfg, batch, B: int) -> dict:
 
 def _torch_parts(cfg, hyper, nb: dict, B: int) -> dict:
     import torch
-    import torch_peer as tp
+
+    from model_bench import torch_peer as tp
 
     T, s = cfg.T, cfg.size
     step = tp.make_step(cfg, hyper, B, batch=nb)
@@ -130,14 +133,11 @@ def compare(name: str, B: int, rounds: int) -> dict:
     import jax.numpy as jnp
     import torch
 
-    sys.path.insert(0, str(Path(__file__).parent))
-    import bench_model
-
     from rgm_jax import train
 
     cfg = train.PRESETS[name]
-    nb = bench_model._synthetic_batch(B, cfg.size)
-    threads = len(os.sched_getaffinity(0))  # as XLA:CPU sizes its pool, as bench_model does
+    nb = harness.synthetic_batch(B, cfg.size)
+    threads = len(os.sched_getaffinity(0))  # as XLA:CPU sizes its pool, as torch_peer does
     torch.set_num_threads(threads)
     jx = _jax_parts(cfg, {k: jnp.asarray(v) for k, v in nb.items()}, B)
     th = _torch_parts(cfg, train.HYPER_PRESETS[name], nb, B)
@@ -161,7 +161,7 @@ def main(argv=None) -> None:
     ap.add_argument("--presets", default="small,paper")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=harness.RESULTS)
     a = ap.parse_args(argv)
     try:
         import torch  # noqa: F401
@@ -174,11 +174,11 @@ def main(argv=None) -> None:
     write_json_atomic(a.out / "step_parts.json", d)
     lines = ["# The train step's parts, JAX against PyTorch\n",
              f"{d['date']}, {machine.one_line(rows[0]['machine'])}, torch {rows[0]['torch']} "
-             f"({rows[0]['torch_threads']} threads). `python experiments/step_parts.py`: one "
-             "process a preset; every part in both frameworks in turn, rounds times; medians "
-             "of n = rounds calls. JAX's speed = torch's time / JAX's (above 1: JAX faster). "
-             "D1 on [real; h_1..h_T] (T + 1 groups of the batch); its backward to the input "
-             "scores the T outputs, as G's loss does.\n",
+             f"({rows[0]['torch_threads']} threads). `python "
+             "experiments/model_bench/step_parts.py`: one process a preset; every part in both "
+             "frameworks in turn, rounds times; medians of n = rounds calls. JAX's speed = "
+             "torch's time / JAX's (above 1: JAX faster). D1 on [real; h_1..h_T] (T + 1 groups "
+             "of the batch); its backward to the input scores the T outputs, as G's loss does.\n",
              "| preset | batch | part | n | JAX s | torch s | JAX's speed |",
              "|---|---:|---|---:|---:|---:|---:|"]
     for r in rows:

@@ -1,7 +1,7 @@
 """Benchmark the model presets' train step: params, FLOPs, compile and step time, memory, sweeps.
 
-    python experiments/bench_model.py [--presets tiny,small,paper] [--batch 8] [--steps 5]
-        [--sweep-k 4] [--no-sweep-for paper] [--quick] [--out experiments/results]
+    python experiments/model_bench/bench_model.py [--presets tiny,small,paper] [--batch 8]
+        [--steps 5] [--sweep-k 4] [--no-sweep-for paper] [--quick] [--out experiments/results]
 
 Each preset runs in a fresh subprocess (``--one PRESET``, printing one JSON line), so its peak
 RSS (``ru_maxrss`` is monotone) and device memory are its own. Per preset: G/D1/D2 parameters;
@@ -32,32 +32,15 @@ import numpy as np
 
 from rgm_jax import machine  # stdlib only until describe() is called
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: model_bench, a package
+from model_bench import harness  # noqa: E402
+
 MARK = "MODEL_BENCH_JSON "  # the child's result line on stdout
 MATMUL_N = 2048
-RESULTS = Path(__file__).parent / "results"
 
 
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KB on Linux
-
-
-def _synthetic_batch(B: int, s: int, seed: int = 0) -> dict:
-    """Random occupancy, a 3 x 3 start and goal square, a diagonal band heuristic on free cells."""
-    rng = np.random.default_rng(seed)
-    occ = (rng.random((B, s, s, 1)) < 0.2).astype(np.float32)
-    q = np.zeros((B, s, s, 2), np.float32)
-    q[:, 3:6, 3:6, 0] = 1
-    q[:, -6:-3, -6:-3, 1] = 1
-    i = np.arange(s)
-    band = (np.abs(i[:, None] - i[None, :]) <= 2).astype(np.float32)[None, :, :, None]
-    return dict(map=occ, state=q, heuristic=band * (1 - occ))
-
-
-def _cost(lowered_or_compiled) -> dict:
-    ca = lowered_or_compiled.cost_analysis()
-    if isinstance(ca, list | tuple):  # older jax: one dict per computation
-        ca = ca[0] if ca else {}
-    return {k: float(ca[k]) if ca and k in ca else None for k in ("flops", "bytes accessed")}
 
 
 def _memory_stats(dev) -> dict | None:
@@ -83,82 +66,6 @@ def _matmul_rate(reps: int) -> dict:
     return dict(n=MATMUL_N, median_s=t, flops_per_s=2 * MATMUL_N**3 / t)
 
 
-def _compile_and_time(fn, state, batch, steps: int) -> dict:
-    """Lower + compile (timed apart), XLA's cost analysis, then one warm-up step and ``steps``
-    timed ones through the compiled executable (the state is donated and threaded on)."""
-    t0 = time.perf_counter()
-    lowered = fn.lower(state, batch)
-    t1 = time.perf_counter()
-    compiled = lowered.compile()
-    t2 = time.perf_counter()
-    cost = _cost(compiled)
-    mem = compiled.memory_analysis()  # XLA's own accounting: what a device must hold
-    mem = {k: int(getattr(mem, k)) for k in ("argument_size_in_bytes", "output_size_in_bytes",
-                                             "temp_size_in_bytes", "alias_size_in_bytes")
-           if mem is not None and hasattr(mem, k)}
-    return dict(
-        flops_per_step=cost["flops"],
-        flops_per_step_unoptimized_hlo=_cost(lowered)["flops"],  # a cross-check
-        bytes_accessed_per_step=cost["bytes accessed"],
-        hlo_while_loops=compiled.as_text().count(" while("),  # threefry's; the scan is unrolled
-        xla_memory=mem,
-        compile=dict(lower_s=t1 - t0, compile_s=t2 - t1, total_s=t2 - t0),
-        **_time_calls(compiled, state, batch, steps),
-    )
-
-
-def _time_calls(fn, state, batch, steps: int) -> dict:
-    """The first call of ``fn`` (a compile, unless ``fn`` is a compiled executable) and the
-    median of ``steps`` more, the state threaded on. ``fn`` need not be one compiled program
-    (``sweep_step``'s member strategy is not)."""
-    import jax
-
-    ts = []
-    for _ in range(steps + 1):
-        t = time.perf_counter()
-        state, m = fn(state, batch)
-        jax.block_until_ready((state, m))
-        ts.append(time.perf_counter() - t)
-    return dict(warmup_step_s=ts[0], step_s=float(np.median(ts[1:])))
-
-
-def time_sweep_strategies(cfg, batch, K: int, steps: int):
-    """A K-member sweep (learning rates ``1e-4 * 2**k``) stepped by each strategy of
-    ``train.sweep_step``, each from a fresh stacked state, and the same K members stepped one
-    after another by ``train.train_step_jit`` as K separate states (the baseline). The members
-    strategy (``train.sweep_workers(K)`` threads, and one: the members one after another, the
-    threads' share shown apart) and the baseline alternate step by step, so the machine's
-    drift hits them alike. Returns (the stacked hypers, strategy, ``"members_1_worker"`` or
-    ``"sequential"`` -> a dict with ``step_s``, the median seconds to step all K members once;
-    ``"members"`` also with its ``workers``)."""
-    import jax
-
-    from rgm_jax import train
-
-    hypers = train.Hyper.stack([train.Hyper(lr_g=1e-4 * 2**i) for i in range(K)])
-    init = lambda: train.init_sweep(jax.random.key(1), cfg, hypers)  # noqa: E731
-    by = {"vmap": _compile_and_time(train.sweep_step_vmap, init(), batch, steps)}
-    first = init()  # stepped by the members strategy, which does not donate its stacked input
-    seq = [jax.tree.map(lambda x, k=k: x[k], first) for k in range(K)]  # copies of the members
-    runs = {"members": [first, None], "members_1_worker": [init(), 1]}
-    ts = {"members": [], "members_1_worker": [], "sequential": []}
-    for _ in range(steps + 1):  # the first of each compiles or warms up
-        for name, (sweep, workers) in runs.items():
-            t = time.perf_counter()
-            sweep, m = train.sweep_step(sweep, batch, "members", workers=workers)
-            jax.block_until_ready((sweep, m))
-            ts[name].append(time.perf_counter() - t)
-            runs[name][0] = sweep
-        t = time.perf_counter()
-        seq = [train.train_step_jit(st, batch)[0] for st in seq]
-        jax.block_until_ready(seq)
-        ts["sequential"].append(time.perf_counter() - t)
-    for k, v in ts.items():
-        by[k] = dict(warmup_step_s=v[0], step_s=float(np.median(v[1:])))
-    by["members"]["workers"] = train.sweep_workers(K)
-    return hypers, by
-
-
 def bench_one(name: str, a) -> dict:
     """The child process's work on one preset: the single step, then (unless skipped) the
     K-member sweep against K sequential single steps."""
@@ -171,12 +78,12 @@ def bench_one(name: str, a) -> dict:
     mm = _matmul_rate(3 if a.quick else 10)
     rss0 = _peak_rss_mb()
     cfg = train.PRESETS[name]
-    batch = {k: jnp.asarray(v) for k, v in _synthetic_batch(B, cfg.size).items()}
+    batch = {k: jnp.asarray(v) for k, v in harness.synthetic_batch(B, cfg.size).items()}
     t0 = time.perf_counter()
     state = jax.block_until_ready(train.init_state(jax.random.key(0), cfg))
     init_s = time.perf_counter() - t0  # compile (unoptimised, train._init_state_jit) and run
     params = {n: train.param_count(getattr(state, f"{n}_params")) for n in ("g", "d1", "d2")}
-    r = _compile_and_time(train.train_step_jit, state, batch, a.steps)  # donates state
+    r = harness.compile_and_time(train.train_step_jit, state, batch, a.steps)  # donates state
     step_s = r["step_s"]
     rate = r["flops_per_step"] / step_s if r["flops_per_step"] else None
     r = dict(
@@ -204,7 +111,7 @@ def bench_one(name: str, a) -> dict:
     if why:
         r["sweep"] = dict(k=K, status=why)
     else:
-        hypers, by = time_sweep_strategies(cfg, batch, K, a.steps)
+        hypers, by = harness.time_sweep_strategies(cfg, batch, K, a.steps)
         seq = K * B / by.pop("sequential")["step_s"]
         default = train.sweep_strategy()
         r["sweep"] = dict(k=K, status="ok", strategy=default, lr_g=[float(x) for x in hypers.lr_g],
@@ -223,11 +130,12 @@ def bench_one(name: str, a) -> dict:
 
 
 def bench_torch(name: str, a) -> dict:
-    """The PyTorch peer's step on the same preset and batch (``experiments/torch_peer.py``),
-    in a child process of its own, so the two frameworks never share a thread pool."""
+    """The PyTorch peer's step on the same preset and batch
+    (``experiments/model_bench/torch_peer.py``), in a child process of its own, so the two
+    frameworks never share a thread pool."""
     import torch
-    import torch_peer
 
+    from model_bench import torch_peer
     from rgm_jax import train
 
     cfg = train.PRESETS[name]
@@ -293,9 +201,9 @@ def write_md(path: Path, d: dict) -> None:
              for r in rows if "strategies" in r["sweep"]]
     peer = [r for r in rows if "speedup_vs_torch" in r]
     if peer:
-        lines += ["\nThe PyTorch peer (`experiments/torch_peer.py`: the same networks, losses and "
-                  "optimizer steps; same batch, median of the same number of steps after a "
-                  "warm-up, a process of its own):\n",
+        lines += ["\nThe PyTorch peer (`experiments/model_bench/torch_peer.py`: the same networks, "
+                  "losses and optimizer steps; same batch, median of the same number of steps "
+                  "after a warm-up, a process of its own):\n",
                   "| preset | torch | threads | params G / D1 / D2 equal | step s | samples/s "
                   "| JAX / torch samples/s |", "|---|---|---:|---|---:|---:|---:|"]
         for r in peer:
@@ -342,7 +250,7 @@ def main(argv=None) -> None:
     from rgm_jax.io_utils import write_json_atomic
 
     presets = (a.presets or ("tiny" if q else "tiny,small,paper")).split(",")
-    out = a.out or (Path(tempfile.gettempdir(), "rgm_model_bench") if q else RESULTS)
+    out = a.out or (Path(tempfile.gettempdir(), "rgm_model_bench") if q else harness.RESULTS)
     t0, load0, res = time.perf_counter(), os.getloadavg(), {}
     for p in presets:  # a fresh process each: its own peak RSS and device memory
         print(f"[bench_model] {p} ...", file=sys.stderr, flush=True)

@@ -1,6 +1,6 @@
 """The train step as shipped against variants of it, timed side by side: what each change bought.
 
-    python experiments/step_variants.py [--presets small,paper] [--batch 8] [--rounds 5]
+    python experiments/model_bench/step_variants.py [--presets small,paper] [--batch 8] [--rounds 5]
         [--variants "autodiff BatchNorm,XLA defaults"] [--program train_step|generate]
 
 A variant undoes one choice of the shipped step (``VARIANTS``: a ``ModelConfig`` change, other
@@ -28,7 +28,8 @@ import numpy as np
 
 from rgm_jax import machine
 
-RESULTS = Path(__file__).parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # experiments/: model_bench, a package
+from model_bench import harness  # noqa: E402
 
 # name -> (ModelConfig fields to replace, compiler options; None: the shipped step's)
 VARIANTS = {
@@ -46,13 +47,10 @@ def ab(name: str, B: int, rounds: int, variants: list[str], program: str = "trai
     import jax
     import jax.numpy as jnp
 
-    sys.path.insert(0, str(Path(__file__).parent))
-    import bench_model
-
     from rgm_jax import train
 
     base = train.PRESETS[name]
-    batch = {k: jnp.asarray(v) for k, v in bench_model._synthetic_batch(B, base.size).items()}
+    batch = {k: jnp.asarray(v) for k, v in harness.synthetic_batch(B, base.size).items()}
     st0 = train.init_state(jax.random.key(0), base)
     key = jax.random.key(1)
     progs, args, compile_s = {}, {}, {}
@@ -109,7 +107,7 @@ def main(argv=None) -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--program", choices=("train_step", "generate"), default="train_step")
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=harness.RESULTS)
     a = ap.parse_args(argv)
     variants = [v.strip() for v in a.variants.split(",") if v.strip()]
     if unknown := [v for v in variants if v not in VARIANTS]:
@@ -124,8 +122,8 @@ def main(argv=None) -> None:
                   ("The train step", "first g / d1 / d2 loss"))
     lines = [f"# {title} as shipped against variants that undo one of its choices\n",
              f"{d['date']}, {machine.one_line(rows[0]['machine'])}. `python "
-             f"experiments/step_variants.py{' --program generate' if gen else ''}`: one "
-             "process; per preset, every program compiled, then rounds of one call of each in "
+             f"experiments/model_bench/step_variants.py{' --program generate' if gen else ''}`: "
+             "one process; per preset, every program compiled, then rounds of one call of each in "
              "turn from the same state; medians of n = rounds calls each. Speedup: the "
              "variant's time over the shipped program's (of the medians; paired: the median of "
              "the rounds' ratios); CPU: the process's CPU seconds a call (both cores; less "
