@@ -1,7 +1,9 @@
-"""experiments/RESULTS.md shows the numbers the scripts wrote to experiments/results/*.json."""
+"""experiments/RESULTS.md and its pages show the numbers the scripts wrote to
+experiments/results/*.json."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,15 +27,62 @@ def _make_results():
     return mr
 
 
+def _page(name: str) -> str:
+    """The page make_results wrote for one section."""
+    return (RES / "sections" / f"{name}.md").read_text()
+
+
+def _headline(mr, name: str) -> str:
+    """RESULTS.md's text of one headline section, from its heading to the next."""
+    title = next(s.title for s in mr.SECTIONS if s.name == name)
+    return MD.split(f"\n## {title}\n", 1)[1].split("\n## ", 1)[0]
+
+
 def test_every_result_is_shown_or_marked_not_run():
+    """Every section's page has its command and its script's table, or says it has not run."""
     mr = _make_results()
-    for title, _, table, _, _ in mr.SECTIONS:
-        body = MD.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
-        if (RES / table).exists():
-            assert "Not run yet." not in body, title
-            assert (RES / table).read_text().strip().splitlines()[-1] in body, title
+    for s in mr.SECTIONS:
+        body = _page(s.name)
+        assert f"`{s.command}`" in body, s.name
+        if (RES / s.table).exists():
+            assert "Not run yet." not in body, s.name
+            assert (RES / s.table).read_text().strip().splitlines()[-1] in body, s.name
         else:
-            assert "Not run yet." in body, title
+            assert "Not run yet." in body, s.name
+
+
+def test_results_md_opens_with_the_headlines():
+    mr = _make_results()
+    titles = {s.name: s.title for s in mr.SECTIONS}
+    heads = [ln[3:] for ln in MD.splitlines() if ln.startswith("## ")]
+    assert heads[: len(mr.HEADLINES)] == [titles[n] for n in mr.HEADLINES]
+    for s in mr.SECTIONS:
+        if s.name in mr.HEADLINES and (RES / s.table).exists():
+            assert (RES / s.table).read_text().strip().splitlines()[-1] in _headline(mr, s.name)
+
+
+def test_the_index_links_every_section_page():
+    """A line in RESULTS.md's index for every section, in order, linking its page; a page for
+    every section and no other; every relative link of RESULTS.md and the pages resolves."""
+    mr = _make_results()
+    assert len({s.name for s in mr.SECTIONS}) == len(mr.SECTIONS)
+    index = MD.split("\n## Every experiment\n", 1)[1].split("\n## ", 1)[0]
+    lines = re.findall(r"^- \[(.+)\]\((results/sections/[^)]+)\): \S", index, flags=re.M)
+    assert lines == [(s.title, f"results/sections/{s.name}.md") for s in mr.SECTIONS]
+    pages = sorted((RES / "sections").glob("*.md"))
+    assert [p.stem for p in pages] == sorted(s.name for s in mr.SECTIONS)
+    for md in [ROOT / "experiments" / "RESULTS.md", *pages]:
+        for target in re.findall(r"\]\(([^)#\s]+)\)", md.read_text()):
+            assert (md.parent / target).exists(), f"{md.name}: {target} does not exist"
+
+
+def test_results_md_and_its_pages_are_what_make_results_writes():
+    """Committed as generated: a table rerun without ``python experiments/make_results.py``
+    would leave RESULTS.md and its pages showing the old one."""
+    mr = _make_results()
+    assert MD == mr.results_md()
+    for s in mr.SECTIONS:
+        assert _page(s.name) == mr.page(s), s.name
 
 
 def test_eval_speedups_and_safety_in_results_md():
@@ -41,9 +90,10 @@ def test_eval_speedups_and_safety_in_results_md():
         assert "eval.md" not in [p.name for p in RES.iterdir()]
         pytest.skip("experiments/results/eval.json: the evaluation has not been run")
     ev = json.loads((RES / "eval.json").read_text())
+    eval_md = _headline(_make_results(), "eval")
     assert set(ev["groups"]) == {"seen", "unseen", "mpd"}
     for g, r in ev["groups"].items():
-        row = next(ln for ln in MD.splitlines() if ln.startswith(f"| {g} |"))
+        row = next(ln for ln in eval_md.splitlines() if ln.startswith(f"| {g} |"))
         assert (f"| {r['maps']} | {r['problems']} | {r['runs']} | "
                 f"{r['heuristic']['safe']:.2f} |") in row, g
         assert eval_suite.fmt_speedup(r["first_solution_speedup"]) in row, g
@@ -57,23 +107,25 @@ def test_four_map_medians_in_results_md():
         assert "four_maps.md" not in [p.name for p in RES.iterdir()]
         pytest.skip("experiments/results/four_maps.json: the experiment has not been run")
     fm = json.loads((RES / "four_maps.json").read_text())
+    page = _page("four_maps")
     assert len(fm["problems"]) == 4 and fm["runs"] >= 100
     for fam, r in fm["problems"].items():
         st = r["methods"]["hrrt_star"]["first_iter"]
         med = "never" if st["median"] in (None, "inf") else f"{st['median']:.0f}"
         assert any(ln.startswith(f"| {fam} |") and "| hrrt_star |" in ln and f"| {med} (" in ln
-                   for ln in MD.splitlines()), fam
+                   for ln in page.splitlines()), fam
 
 
 def test_model_bench_in_results_md():
     mb = json.loads((RES / "model_bench.json").read_text())
+    page = _page("model_bench")
     for name in ("tiny", "small", "paper"):
         r = mb["presets"][name]
         if "error" in r:
-            assert r["error"] in MD
+            assert r["error"] in page
             continue
-        assert f"| {name} | {r['params']['g']:,} / " in MD
-        assert f"| {r['flops_per_step'] * 1e-9:.3f} |" in MD
+        assert f"| {name} | {r['params']['g']:,} / " in page
+        assert f"| {r['flops_per_step'] * 1e-9:.3f} |" in page
 
 
 def test_readme_results_table_is_eval_json():
