@@ -197,45 +197,10 @@ def _setting(text: str) -> tuple[str, object]:
         return k, v  # a bare string, e.g. noise=normal
 
 
-def _coerce(name: str, old, v):
-    """``v`` as the type of the field's current value ``old`` (None: anything)."""
-    if isinstance(old, tuple) and isinstance(v, list):
-        return tuple(v)
-    ok = (old is None or isinstance(old, tuple) and isinstance(v, tuple)
-          or isinstance(old, bool) and isinstance(v, bool)
-          or not isinstance(old, bool) and isinstance(old, int) and type(v) is int
-          or isinstance(old, float) and type(v) in (int, float)
-          or isinstance(old, str) and isinstance(v, str))
-    if not ok:
-        raise ValueError(f"--set {name}={json.dumps(v)}: expected a {type(old).__name__} "
-                         f"like the default {old!r}")
-    return float(v) if isinstance(old, float) else v
-
-
-def resolve_train_config(preset: str, sets: list[tuple[str, object]], **run_over):
-    """The preset's (RunConfig, ModelConfig, Hyper) with ``--set NAME=VALUE`` applied to
-    whichever of the three has a field NAME, then the explicit run flags."""
-    import dataclasses
-
-    from rgm_jax import train
-    from rgm_jax.train import loop as train_loop
-
-    parts = {"run": train_loop.RUN_PRESETS[preset], "model": train.PRESETS[preset],
-             "hyper": train.HYPER_PRESETS[preset]}
-    for k, v in sets:
-        owner = [n for n, c in parts.items() if k in {f.name for f in dataclasses.fields(c)}]
-        if not owner:
-            raise ValueError(f"--set {k}=...: no run, model or hyperparameter field {k!r}")
-        c = parts[owner[0]]
-        parts[owner[0]] = dataclasses.replace(c, **{k: _coerce(k, getattr(c, k), v)})
-    run = dataclasses.replace(parts["run"], **{k: v for k, v in run_over.items() if v is not None})
-    return run, parts["model"], parts["hyper"]
-
-
 def cmd_train(a: argparse.Namespace) -> int:
     from rgm_jax.train import loop as train_loop
 
-    run, model, hyper = resolve_train_config(
+    run, model, hyper = train_loop.resolve_config(
         a.preset, a.set or [], steps=a.steps, batch_size=a.batch_size, seed=a.seed,
         save_every=a.save_every)
     try:

@@ -45,6 +45,73 @@ def test_manifest_describes_the_shards(built):
     assert not list(out.glob(".*.tmp")), "temporary files left behind"
 
 
+def test_open_gives_the_manifest_as_attributes(built):
+    """``data.open``: the manifest's fields as attributes, the shards as written, the arrays
+    of a split as ``load`` reads them, and each problem's map at the planning resolution."""
+    out, man = built
+    ds = data.open(out)
+    assert ds.config == CFG and ds.complete and ds.counts == man["counts"]
+    assert (ds.name, ds.seed, ds.plan_res, ds.model_res) == (CFG.name, CFG.seed, 32, 32)
+    assert ds.ground_truth == CFG.gt and ds.train_families == CFG.split.train
+    assert [s.to_json() for s in ds.shards] == man["shards"]
+    assert set(ds.splits) == {"train", "test"}
+    assert ds.families("test") == tuple(sorted(CFG.split.train + CFG.split.unseen))
+    fam = ds.families("test")[0]
+    d = ds.load("test", families=(fam,))
+    occ, map_id = ds.plan_maps("test", fam)
+    assert len(map_id) == len(d["start"]) and occ.shape[1:] == (32, 32)
+    # every problem's start is free on its map, and its model map is that map
+    r, c = d["start"][:, 1].astype(int), d["start"][:, 0].astype(int)
+    assert not occ[map_id, r, c].any()
+    assert (occ[map_id] == d["maps_model"]).all()  # plan_res == model_res in tiny
+
+
+def test_plan_maps_number_the_maps_across_shards(tmp_path):
+    """Two shards of one family: the second shard's problems point past the first's maps."""
+    from rgm_jax.data.dataset import Shard, write_manifest
+
+    rng = np.random.default_rng(0)
+    shards, want = [], []
+    for k, M in enumerate((3, 2)):
+        occ = rng.random((M, 8, 8)) > 0.5
+        idx = np.array([M - 1, 0, M - 1], np.int32)
+        arrays = dict(maps=occ, maps_model=occ, map_index=idx, start=np.ones((3, 2), np.float32),
+                      goal=np.ones((3, 2), np.float32), heuristic=np.zeros((3, 8, 8), np.uint8),
+                      quality=np.ones(3, np.float32))
+        f = f"train-bugtrap-{k:04d}.npz"
+        shards.append(Shard(f, "train", "bugtrap", (3 * k, 3 * k + M),
+                            io_utils.write_npz_atomic(tmp_path / f, arrays),
+                            dict(problems=3, kept=3, dropped=0)))
+        want.append(occ[idx])
+    ds = write_manifest(tmp_path, CFG, shards, shards, complete=True)
+    occ, map_id = ds.plan_maps("train", "bugtrap")
+    assert occ.shape == (5, 8, 8) and map_id.tolist() == [2, 0, 2, 4, 3, 4]
+    assert (occ[map_id] == np.concatenate(want)).all()
+    assert (ds.load("train")["maps_model"] == np.concatenate(want)).all()
+
+
+def test_an_older_manifest_opens_and_an_unreadable_one_says_how_to_rebuild(built, tmp_path):
+    out, man = built
+    copy = tmp_path / "old"
+    shutil.copytree(out, copy)
+    older = json.loads(json.dumps(man))
+    del older["plan"]  # manifests before builds recorded their plan
+    del older["config"]["gt"]["downsample"]  # before the field existed: "area"
+    (copy / "manifest.json").write_text(json.dumps(older))
+    assert data.open(copy).config == CFG
+    assert data.open(copy).load("train")["start"].shape == data.load(out)["start"].shape
+    for change in (dict(format=2), dict(config={**man["config"], "unknown_field": 1}),
+                   dict(shards=[{"file": "x.npz"}])):
+        (copy / "manifest.json").write_text(json.dumps({**man, **change}))
+        with pytest.raises(ValueError, match="rgm-jax data build"):
+            data.open(copy)
+    (copy / "manifest.json").write_text("{not json")
+    with pytest.raises(ValueError, match="rgm-jax data build"):
+        data.open(copy)
+    with pytest.raises(FileNotFoundError, match="no dataset manifest"):
+        data.open(tmp_path / "nowhere")
+
+
 def test_ground_truth_is_free_and_connects(built):
     out, man = built
     n = 0

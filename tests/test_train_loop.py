@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rgm_jax import data
-from rgm_jax.cli import main, resolve_train_config
+from rgm_jax.cli import main
 from rgm_jax.train import checkpoint
 from rgm_jax.train import loop as train_loop
 
@@ -122,16 +122,16 @@ def test_data_that_does_not_fit_the_model_is_refused(dataset, tmp_path, tiny):
 
 
 def test_cli_settings_reach_the_right_config():
-    run, model, hyper = resolve_train_config(
+    run, model, hyper = train_loop.resolve_config(
         "tiny", [("lr_g", 1), ("saturating", False), ("enc_widths", [4, 4, 4]),
                  ("eval_every", 7)], steps=9, batch_size=None)
     assert hyper.lr_g == 1.0 and isinstance(hyper.lr_g, float)
     assert model.saturating is False and model.enc_widths == (4, 4, 4)
     assert run.eval_every == 7 and run.steps == 9 and run.batch_size == 4
     with pytest.raises(ValueError, match="no run, model or hyperparameter field 'lr'"):
-        resolve_train_config("tiny", [("lr", 1e-3)])
+        train_loop.resolve_config("tiny", [("lr", 1e-3)])
     with pytest.raises(ValueError, match="saturating=1: expected a bool"):
-        resolve_train_config("tiny", [("saturating", 1)])
+        train_loop.resolve_config("tiny", [("saturating", 1)])
     assert main(["train", "--preset", "tiny", "--data", "/nonexistent", "--out", "/tmp/x",
                  "--no-progress"]) == 2
 

@@ -24,7 +24,8 @@ import numpy as np
 from rgm_jax import data as data_lib
 from rgm_jax.io_utils import to_json, write_json_atomic
 from rgm_jax.train.checkpoint import Checkpoints
-from rgm_jax.train.config import Hyper, ModelConfig
+from rgm_jax.train.config import HYPER_PRESETS, Hyper, ModelConfig
+from rgm_jax.train.config import PRESETS as MODEL_PRESETS
 from rgm_jax.train.step import (
     GUARDED,
     STEP_COMPILER_OPTIONS,
@@ -74,6 +75,36 @@ RUN_PRESETS = {
 
 class NonFiniteLoss(RuntimeError):
     """A loss or gradient norm became NaN or inf; the message names the step and the loss."""
+
+
+def _coerce(name: str, old, v):
+    """``v`` as the type of the field's current value ``old`` (None: anything)."""
+    if isinstance(old, tuple) and isinstance(v, list):
+        return tuple(v)
+    ok = (old is None or isinstance(old, tuple) and isinstance(v, tuple)
+          or isinstance(old, bool) and isinstance(v, bool)
+          or not isinstance(old, bool) and isinstance(old, int) and type(v) is int
+          or isinstance(old, float) and type(v) in (int, float)
+          or isinstance(old, str) and isinstance(v, str))
+    if not ok:
+        raise ValueError(f"--set {name}={json.dumps(v)}: expected a {type(old).__name__} "
+                         f"like the default {old!r}")
+    return float(v) if isinstance(old, float) else v
+
+
+def resolve_config(preset: str, sets: list[tuple[str, object]], **run_over):
+    """The preset's (RunConfig, ModelConfig, Hyper) with ``--set NAME=VALUE`` applied to
+    whichever of the three has a field NAME, then the explicit run flags."""
+    parts = {"run": RUN_PRESETS[preset], "model": MODEL_PRESETS[preset],
+             "hyper": HYPER_PRESETS[preset]}
+    for k, v in sets:
+        owner = [n for n, c in parts.items() if k in {f.name for f in dataclasses.fields(c)}]
+        if not owner:
+            raise ValueError(f"--set {k}=...: no run, model or hyperparameter field {k!r}")
+        c = parts[owner[0]]
+        parts[owner[0]] = dataclasses.replace(c, **{k: _coerce(k, getattr(c, k), v)})
+    run = dataclasses.replace(parts["run"], **{k: v for k, v in run_over.items() if v is not None})
+    return run, parts["model"], parts["hyper"]
 
 
 def check_data(d: dict, model: ModelConfig, data_dir) -> None:
