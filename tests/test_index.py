@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rgm_jax.planner import PlannerConfig, index, rrt
+from rgm_jax.planner import PlannerConfig, index, query, rrt
 from rgm_jax.planner.rowwise import rowwise
 from rgm_jax.planner.tree import path_costs
 
@@ -64,8 +64,8 @@ def _state(P_Nx2, n):
 @jax.jit
 def _answers(state, q_Qx2, r2):
     def one(s, p):
-        i, d2, scan_i = rrt._nearest(s, p, jnp.array(True), H, W, CFG)
-        nb, count, scan_nb = rrt._near(s, p, r2, jnp.array(True), H, W, CFG)
+        i, d2, scan_i = query.nearest(s.tree, s.grid, p, jnp.array(True), H, W, CFG)
+        nb, count, scan_nb = query.near(s.tree, s.grid, p, r2, jnp.array(True), H, W, CFG)
         return i, d2, nb, count, scan_i, scan_nb
 
     # Trees and queries batched together, as in the planner: the fallbacks' batching rule.
@@ -75,8 +75,8 @@ def _answers(state, q_Qx2, r2):
 
 @jax.jit
 def _answer_one(state, p_2, r2):
-    i, d2, _ = rrt._nearest(state, p_2, jnp.array(True), H, W, CFG)
-    nb, count, _ = rrt._near(state, p_2, r2, jnp.array(True), H, W, CFG)
+    i, d2, _ = query.nearest(state.tree, state.grid, p_2, jnp.array(True), H, W, CFG)
+    nb, count, _ = query.near(state.tree, state.grid, p_2, r2, jnp.array(True), H, W, CFG)
     return i, d2, nb, count
 
 

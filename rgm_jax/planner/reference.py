@@ -8,7 +8,7 @@ the same rules as ``rgm_jax.planner.rrt`` so the two can be compared at equal it
 * extend: from the nearest node towards the sample by at most ``step`` (OMPL's range); the new
   point must lie in a free cell and the segment from the nearest node must be free;
 * near set: every node within ``r = min(step, rewire_factor * sqrt(3 H W / pi) *
-  sqrt(log(c) / c))``, ``c = nodes + 1`` (``rrt.rewire_radius``, OMPL's rule in 2-D) -- all of
+  sqrt(log(c) / c))``, ``c = nodes + 1`` (``star.rewire_radius``, OMPL's rule in 2-D) -- all of
   them, no cap (the jnp planner keeps at most ``k_near``);
 * choose parent: the cheapest collision-free node of the near set, else the nearest;
 * rewire: near nodes that get cheaper through the new node hang from it; the costs of their
@@ -18,7 +18,7 @@ the same rules as ``rgm_jax.planner.rrt`` so the two can be compared at equal it
   path always ends exactly at the goal.
 
 Textbook RRT* also offers the nearest node a rewire when it lies in the ball; so does this
-reference (the jnp planner does not: see ``rrt._iteration``).
+reference (the jnp planner does not: see ``star.rewire``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ REWIRE_EPS = 1e-6  # a rewire must gain more than this (as in the jnp planner)
 
 
 def rewire_radius(n_nodes: int, H: int, W: int, step: float, rewire_factor: float) -> float:
-    """``min(step, r_rrt sqrt(log c / c))``, ``c = n_nodes + 1``, as ``rrt.rewire_radius``."""
+    """``min(step, r_rrt sqrt(log c / c))``, ``c = n_nodes + 1``, as ``star.rewire_radius``."""
     r_rrt = rewire_factor * math.sqrt(2 * (1 + 1 / 2) * (H * W) / math.pi)
     c = n_nodes + 1
     return min(step, r_rrt * math.sqrt(math.log(c) / c))

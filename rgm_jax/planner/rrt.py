@@ -1,5 +1,9 @@
 """One planning problem, start to finish, as a pure function: RRT, RRT*, HRRT*, Informed RRT*.
 
+``_iteration`` is one iteration as a short sequence of named phases; the tree's queries are in
+``query.py``, the phases RRT* adds (near set, choose-parent, rewire, subtree costs) in
+``star.py``.
+
 ``plan_one`` runs a static number of iterations in record chunks (``record``, a ``fori_loop``
 of iterations), so ``vmap`` over problems and seeds is free; a problem that is ``done``
 (``stop_at_first``, ``stop_at_target``) or whose buffer is full simply stops changing. When
@@ -11,23 +15,18 @@ over. ``plan_batch`` in ``batch.py`` is the checked entry point.
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from rgm_jax.geometry import point_free, segment_free, segments_free
-from rgm_jax.planner import index, sampling
+from rgm_jax.geometry import point_free, segment_free
+from rgm_jax.planner import index, query, sampling, star
 from rgm_jax.planner.config import PlannerConfig
-from rgm_jax.planner.rowwise import rowwise
-from rgm_jax.planner.tree import Tree, empty_tree, extract_path, on_used, path_costs, relax_subtrees
+from rgm_jax.planner.tree import INF, Tree, empty_tree, extract_path
 
-INF = jnp.float32(jnp.inf)
 # hit_iter of a run that stopped early (stop_at_first, stop_at_target) before it came within
 # that target: whether it would have within the budget is not known (-1 says it never did).
 UNKNOWN = -2
-REWIRE_EPS = 1e-6  # a rewire must gain more than this, so float ties can never close a cycle
 
 
 @struct.dataclass
@@ -86,24 +85,6 @@ def _stops(best_cost, opt_cost, cfg: PlannerConfig) -> jax.Array:
     if cfg.stop_at_target is not None:
         stop |= _within(best_cost, opt_cost, (cfg.stop_at_target,))[0]
     return stop
-
-
-def rewire_radius(n: jax.Array, H: int, W: int, cfg: PlannerConfig) -> jax.Array:
-    """OMPL's RRT* radius ``min(range, r_rrt (log c / c)^(1/2))``, c = nodes + 1, in 2-D.
-
-    ``r_rrt = rewire_factor * (2 (1 + 1/d) mu / zeta_d)^(1/d)`` (Karaman and Frazzoli 2011), with
-    mu the measure of the whole space (OMPL's ``getSpaceMeasure``) and zeta_2 = pi.
-    """
-    r_rrt = cfg.rewire_factor * math.sqrt(2 * (1 + 1 / 2) * (H * W) / math.pi)
-    c = (n + 1).astype(jnp.float32)
-    return jnp.minimum(cfg.step, r_rrt * jnp.sqrt(jnp.log(c) / c))
-
-
-def knn_count(n: jax.Array, cfg: PlannerConfig) -> jax.Array:
-    """OMPL's k-nearest count ``ceil(k_rrt log c)``, k_rrt = rewire_factor 2^(d+1) e (1 + 1/d)."""
-    k_rrt = cfg.rewire_factor * (2**3) * math.e * (1 + 1 / 2)
-    c = (n + 1).astype(jnp.float32)
-    return jnp.ceil(k_rrt * jnp.log(c)).astype(jnp.int32)
 
 
 # Common random numbers: each iteration's uniforms come from four streams, one key each, so
@@ -168,275 +149,41 @@ def _sample(u: jax.Array, t, state: _State, start, goal, cdf, H, W, cfg: Planner
     return jnp.where(u_goal < cfg.goal_bias, goal, x)
 
 
-def _argmin(v_N: jax.Array) -> jax.Array:
-    """First index of the minimum. Two plain reductions: XLA:CPU's variadic argmin is slower
-    (docs/planner.md)."""
-    m = jnp.min(v_N)
-    return jnp.min(jnp.where(v_N == m, jnp.arange(v_N.shape[0]), v_N.shape[0] - 1))
-
-
-def _near_set(d2_N: jax.Array, r2: jax.Array, K: int):
-    """Up to K node indices with ``d2 <= r2``, lowest index first, without a sort.
-
-    Returns the indices ``[K]`` (N where empty) and how many qualified in all (may exceed K:
-    then the set is truncated, and ``n_truncated`` in the result counts it).
-    """
-    N = d2_N.shape[0]
-    csum = index.count_upto(d2_N <= r2)
-    idx_K = jnp.searchsorted(csum, jnp.arange(1, K + 1, dtype=jnp.int32), side="left",
-                             method="scan_unrolled")
-    return jnp.where(jnp.arange(K) < csum[-1], idx_K, N), csum[-1]
-
-
-def _first_min(v_M: jax.Array, ids_M: jax.Array, N: int):
-    """Smallest value of ``v_M`` and the lowest node id holding it (N when none is finite)."""
-    m = jnp.min(v_M)
-    return jnp.min(jnp.where(v_M == m, ids_M, N)), m
-
-
-def _nearest_scan(fast, x_N, y_N, n, p_2):
-    N = x_N.shape[0]
-    d2 = jnp.where(jnp.arange(N) < n, (x_N - p_2[0]) ** 2 + (y_N - p_2[1]) ** 2, INF)
-    i = _argmin(d2)
-    return i, d2[i]
-
-
-def _nearest_grid(grid, p_2, reach, H, W, cfg):
-    ids, bx, by, over, margin = index.block(grid, p_2, H, W, cfg, reach)
-    i, d2 = _first_min((bx - p_2[0]) ** 2 + (by - p_2[1]) ** 2, ids, cfg.max_nodes)
-    # Nodes outside the block are at least `margin` away; the slack covers float rounding.
-    return i, d2, ~over & (d2 < (margin * (1 - 1e-5)) ** 2)
-
-
-def _nearest(state: _State, p_2, need, H, W, cfg: PlannerConfig):
-    """Index and squared distance of the nearest node to ``p_2`` (the lowest index on ties),
-    and whether the 3 x 3 block could not tell (then the used slots were scanned)."""
-    tree = state.tree
-    if cfg.index == "scan":
-        return (*_nearest_scan(None, tree.x, tree.y, tree.n, p_2), jnp.array(False))
-    i, d2, sure = _nearest_grid(state.grid, p_2, 1, H, W, cfg)
-
-    miss = need & ~sure
-    i, d2 = _nearest_used(miss, (i, d2), tree.x, tree.y, tree.n, p_2)
-    return i, d2, miss
-
-
-@jax.custom_batching.custom_vmap
-def _nearest_used(need, fast, x_N, y_N, n, p_2):
-    """The nearest by a scan of the used slots, where ``need``; else ``fast``."""
-    return jax.lax.cond(need, lambda: on_used(
-        n, x_N.shape[0], lambda S: _nearest_scan(None, x_N[:S], y_N[:S], n, p_2)), lambda: fast)
-
-
-@_nearest_used.def_vmap
-def _nearest_used_rule(axis_size, in_batched, need, fast, x_N, y_N, n, p_2):
-    # Far queries are common (samples in unexplored space): scan every row at once over the
-    # used prefix of the fullest row that needs it, in iterations where any row does.
-    B = axis_size
-    need, fast, x_N, y_N, n, p_2 = jax.tree.map(
-        lambda x, b: x if b else jnp.broadcast_to(x, (B,) + jnp.shape(x)),
-        (need, fast, x_N, y_N, n, p_2),
-        (in_batched[0], in_batched[1], *in_batched[2:]))
-    N = x_N.shape[-1]
-
-    def run():
-        def on(S):
-            return jax.vmap(lambda x, y, m, p: _nearest_scan(None, x[:S], y[:S], m, p))(
-                x_N, y_N, n, p_2)
-        i, d2 = on_used(jnp.max(jnp.where(need, n, 1)), N, on)
-        return jnp.where(need, i, fast[0]), jnp.where(need, d2, fast[1])
-
-    return jax.lax.cond(jnp.any(need), run, lambda: fast), (True, True)
-
-
-def _near_scan(fast, x_N, y_N, n, p_2, r2):
-    N = x_N.shape[0]
-    d2 = jnp.where(jnp.arange(N) < n, (x_N - p_2[0]) ** 2 + (y_N - p_2[1]) ** 2, INF)
-    return _near_set(d2, r2, fast[0].shape[0])
-
-
-def _near(state: _State, p_2, r2, need, H, W, cfg: PlannerConfig):
-    """The first K node indices (in index order) within ``sqrt(r2)`` of ``p_2``, padded with N,
-    how many qualified in all, and whether the grid could not tell. The grid's answer comes in
-    bucket order, which changes nothing downstream: choose-parent breaks ties by the lowest
-    index."""
-    tree = state.tree
-    N, K = cfg.max_nodes, min(cfg.k_near, cfg.max_nodes)
-    if cfg.index == "scan":
-        return (*_near_scan((jnp.zeros(K),), tree.x, tree.y, tree.n, p_2, r2), jnp.array(False))
-    ids, bx, by, over, _ = index.block(state.grid, p_2, H, W, cfg)
-    d2_M = (bx - p_2[0]) ** 2 + (by - p_2[1]) ** 2
-    nb_K, count = _near_set(d2_M, r2, K)
-    nb_K = jnp.where(nb_K < ids.shape[0], ids[jnp.minimum(nb_K, ids.shape[0] - 1)], N)
-
-    def slow(fast, x_N, y_N, n, p, r2, ids, d2_M, over):
-        def on(S):
-            nb, c = _near_scan(fast, x_N[:S], y_N[:S], n, p, r2)
-            return jnp.where(nb < S, nb, N), c
-
-        # Without an overflow the block holds the whole ball: its K lowest ids are the set.
-        lowest = jnp.sort(jnp.where(d2_M <= r2, ids, N))[:K]
-        return jax.lax.cond(over, lambda: on_used(n, N, on), lambda: (lowest, fast[1]))
-
-    # More than K in the ball: the set is its K lowest ids, which the block holds unless one
-    # of its buckets overflowed; then they may lie anywhere: scan in order.
-    scan = need & over
-    slow_path = need & (over | (count > K))
-    return (*rowwise(slow)(slow_path, (nb_K, count), tree.x, tree.y, tree.n, p_2, r2, ids,
-                           d2_M, over), scan)
-
-
-def _best_goal_scan(fast, cost_N, goal_dist_N):
-    via = cost_N + goal_dist_N
-    i = _argmin(via)
-    return i, via[i]
-
-
-def _best_goal(state: _State, tree: Tree, cfg: PlannerConfig):
-    """The node whose path through to the goal is cheapest, that cost, and whether the list of
-    goal nodes was too short to tell."""
-    if cfg.index == "scan":
-        return (*_best_goal_scan(None, tree.cost, tree.goal_dist), jnp.array(False))
-    N = cfg.max_nodes
-    Q = state.goal_ids.shape[0]
-    g = jnp.minimum(state.goal_ids, N - 1)
-    via = jnp.where(jnp.arange(Q) < state.n_goal, tree.cost[g] + tree.goal_dist[g], INF)
-    i, c = _first_min(via, state.goal_ids, N)
-    i = jnp.where(jnp.isfinite(c), i, 0)  # as the scan's argmin over all-inf
-
-    def slow(fast, cost_N, goal_dist_N, n):
-        return on_used(n, N, lambda S: _best_goal_scan(None, cost_N[:S], goal_dist_N[:S]))
-
-    scan = state.n_goal > Q
-    return (*rowwise(slow)(scan, (i, c), tree.cost, tree.goal_dist, tree.n), scan)
-
-
 def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: PlannerConfig):
-    """Iteration ``t`` (0-based) with its uniforms ``u`` ``[n_uniforms(cfg)]``."""
+    """Iteration ``t`` (0-based) with its uniforms ``u`` ``[n_uniforms(cfg)]``: sample, steer
+    from the nearest node, keep the new node if it and its edge are free (RRT*: choose its
+    parent in its near set, then rewire the set through it), connect it to the goal, and
+    update the best path and the milestones. A run that is done or full only stops changing."""
     H, W = occ.shape
-    N, K = cfg.max_nodes, min(cfg.k_near, cfg.max_nodes)
-    L = cfg.max_segment
     tree = state.tree
-    active = (state.done_iter < 0) & (tree.n < N)
+    active = (state.done_iter < 0) & (tree.n < cfg.max_nodes)
 
     x_rand = _sample(u, t, state, start, goal, cdf, H, W, cfg)
-    i_near, d2_near, scan_nearest = _nearest(state, x_rand, active, H, W, cfg)
-    scan_near = scan_goal = jnp.array(False)
-    i_near = jnp.minimum(i_near, N - 1)  # an inactive run's grid answer may be empty
-    x_near = jnp.stack([tree.x[i_near], tree.y[i_near]])
-    dist = jnp.sqrt(d2_near)
-    x_new = x_near + (x_rand - x_near) * jnp.minimum(1.0, cfg.step / jnp.maximum(dist, 1e-12))
-    tried = active & (dist > 1e-6) & point_free(occ, x_new)
-    ok = tried & segment_free(occ, x_near, x_new, L)
+    i_near, d2_near, scan_nearest = query.nearest(tree, state.grid, x_rand, active, H, W, cfg)
+    i_near, x_near, x_new, dist = _steer(tree, i_near, d2_near, x_rand, cfg)
+    tried, ok = _collision(occ, x_near, x_new, dist, active, cfg)
     n_checks = state.n_checks + tried.astype(jnp.int32)
-    n_truncated = state.n_truncated
-
     e_near = jnp.linalg.norm(x_new - x_near)
-    parent_new, edge_new = i_near, e_near
-    parent, edge = tree.parent, tree.edge
-    if cfg.rewires:
-        if cfg.neighbors == "radius":
-            r2 = rewire_radius(tree.n, H, W, cfg) ** 2
-        else:
-            # The k(n)-th smallest distance would need a sort; the k-nearest variant takes the
-            # ball of the step instead and keeps the nearest k(n) of the K collected.
-            r2 = jnp.float32(cfg.step**2)
-        nb_K, count, scan_near = _near(state, x_new, r2, ok, H, W, cfg)
-        n_truncated += (ok & (count > K)).astype(jnp.int32)
-        valid = nb_K < N
-        nb = jnp.minimum(nb_K, N - 1)
-        nx_K, ny_K = tree.x[nb], tree.y[nb]
-        nd_K = jnp.sqrt((nx_K - x_new[0]) ** 2 + (ny_K - x_new[1]) ** 2)
-        in_set = valid & ok
-        if cfg.neighbors == "knn":
-            rank = jnp.sum(nd_K[None, :] < nd_K[:, None], axis=1)
-            in_set &= rank < knn_count(tree.n, cfg)
-        p_K = jnp.stack([nx_K, ny_K], axis=-1)
-        free_K = in_set & segments_free(occ, p_K, jnp.broadcast_to(x_new, (K, 2)), L)
-        n_checks += jnp.sum(in_set).astype(jnp.int32)
-        cost_K = tree.cost[nb]
-        q_K, kids_K = parent[nb], state.n_child[nb]  # old parents, children
-        # Choose parent: the cheapest collision-free near node (the lowest index on ties, so
-        # the order of the near set does not matter), else the nearest.
-        via_K = jnp.where(free_K, cost_K + nd_K, INF)
-        p_best, via_best = _first_min(via_K, nb, N)
-        j = _argmin(jnp.where(nb == p_best, via_K, INF))
-        better = via_best < tree.cost[i_near] + e_near
-        parent_new = jnp.where(better, nb[j], i_near)
-        edge_new = jnp.where(better, nd_K[j], e_near)
-        c_new = tree.cost[parent_new] + edge_new
-        # Rewire: near nodes that are cheaper through x_new hang from it.
-        # The writes below must come after every read above, or XLA keeps the old buffers
-        # alive by copying them whole each iteration: make the slot and the rewired set
-        # depend on the reads (the test is always true, but the compiler cannot know).
-        read = ((jnp.min(nd_K) > -1.0) & (jnp.min(cost_K) > -INF) & (count >= 0)
-                & (jnp.min(q_K) >= 0) & (jnp.min(kids_K) >= 0))
-        rewire_K = free_K & (c_new + nd_K < cost_K - REWIRE_EPS) & read
-        nb_drop = jnp.where(rewire_K, nb, N)  # out of bounds: dropped by the scatter
-        ok &= read
-        parent = parent.at[nb_drop].set(tree.n, mode="drop")
-        edge = edge.at[nb_drop].set(nd_K, mode="drop")
-        subtree = jnp.any(rewire_K & (kids_K > 0))  # a rewired node with descendants
-    slot = jnp.where(ok, tree.n, N)
-    n_used = tree.n + ok.astype(jnp.int32)
-    parent = parent.at[slot].set(parent_new, mode="drop")
-    edge = edge.at[slot].set(edge_new, mode="drop")
-    px = tree.x.at[slot].set(x_new[0], mode="drop")
-    py = tree.y.at[slot].set(x_new[1], mode="drop")
-    cost = tree.cost.at[slot].set(tree.cost[parent_new] + edge_new, mode="drop")
-    n_child = state.n_child
-    if cfg.rewires:
-        n_child = n_child.at[jnp.where(rewire_K, q_K, N)].add(-1, mode="drop")
-        n_child = n_child.at[jnp.where(ok, parent_new, N)].add(1, mode="drop")
-        n_child = n_child.at[slot].set(jnp.sum(rewire_K).astype(jnp.int32), mode="drop")
-        # A rewire lowers the cost of the whole subtree below it, exactly. Rewired leaves
-        # (most rewires) take cost(new) + edge directly; the whole-tree doubling runs only
-        # when a rewired node has descendants.
-        cost = cost.at[nb_drop].set(c_new + nd_K, mode="drop")
-        if cfg.cost_update == "doubling":
-            cost = _subtree_costs(subtree, cost, parent, edge, n_used)
-        else:
-            fresh = jnp.zeros((N,), bool).at[nb_drop].set(True, mode="drop")
-            cost = relax_subtrees(parent, edge, cost, fresh)
 
-    g_dist = jnp.linalg.norm(goal - x_new)
-    near_goal = ok & (g_dist <= cfg.goal_radius)
-    goal_free = near_goal & segment_free(occ, x_new, goal, L)
+    parent_new, edge_new = i_near, e_near  # without rewiring the nearest is the parent
+    parent, edge, n_child = tree.parent, tree.edge, state.n_child
+    n_truncated, scan_near = state.n_truncated, jnp.array(False)
+    if cfg.rewires:
+        near, n_checks, n_truncated, scan_near = star.near_set(
+            tree, state.grid, n_child, occ, x_new, ok, n_checks, n_truncated, cfg)
+        parent_new, edge_new, c_new = star.choose_parent(tree, near, i_near, e_near, cfg)
+        rewired, ok, parent, edge = star.rewire(tree, near, c_new, ok, cfg)
+    slot, n_used, tree_new = _insert(tree, parent, edge, ok, x_new, parent_new, edge_new, cfg)
+    if cfg.rewires:
+        n_child = star.count_children(n_child, rewired, near, ok, parent_new, slot, cfg)
+        tree_new = star.rewired_costs(tree_new, rewired, near, c_new, n_used, cfg)
+
+    g_dist, near_goal, goal_free = _goal_connect(occ, goal, x_new, ok, cfg)
     n_checks += near_goal.astype(jnp.int32)
-    goal_dist = tree.goal_dist.at[slot].set(jnp.where(goal_free, g_dist, INF), mode="drop")
-    n = tree.n + ok.astype(jnp.int32)
-    new_tree = Tree(x=px, y=py, parent=parent, edge=edge, cost=cost, goal_dist=goal_dist, n=n)
-    grid = state.grid
-    if cfg.index == "grid":
-        grid = index.insert(grid, ok, tree.n, x_new, H, W, cfg)
-    Q = state.goal_ids.shape[0]
-    goal_ids = state.goal_ids.at[jnp.where(goal_free & (state.n_goal < Q), state.n_goal, Q)].set(
-        tree.n, mode="drop")
-    n_goal = state.n_goal + goal_free.astype(jnp.int32)
-    tree = new_tree
-    state = state.replace(grid=grid, goal_ids=goal_ids, n_goal=n_goal)
-
-    if cfg.rewires:
-        best_node, best_cost, scan_goal = _best_goal(state, tree, cfg)
-    else:  # costs never change without rewiring: only the new node can improve the best
-        c_goal = jnp.where(goal_free, cost[jnp.minimum(slot, N - 1)] + g_dist, INF)
-        better = c_goal < state.best_cost
-        best_cost = jnp.where(better, c_goal, state.best_cost)
-        best_node = jnp.where(better, slot, state.best_node)
-    found = jnp.isfinite(best_cost)
-    it = t + 1  # iterations done
-    first_now = found & (state.first_iter < 0)
-    first_iter = jnp.where(first_now, it, state.first_iter)
-    first_cost = jnp.where(first_now, best_cost, state.first_cost)
-    hit_iter = jnp.where(_within(best_cost, opt_cost, cfg.target_ratios) & (state.hit_iter < 0),
-                         it, state.hit_iter)
-    done_iter = jnp.where((state.done_iter < 0) & _stops(best_cost, opt_cost, cfg), it,
-                          state.done_iter)
-    return _State(
-        tree=tree,
-        grid=grid,
-        goal_ids=goal_ids,
-        n_goal=n_goal,
+    state = _register(state, tree_new, slot, ok, x_new, g_dist, goal_free, H, W, cfg)
+    best_node, best_cost, scan_goal = _best(state, slot, g_dist, goal_free, cfg)
+    first_iter, first_cost, hit_iter, done_iter = _milestones(state, t, best_cost, opt_cost, cfg)
+    return state.replace(
         best_cost=best_cost,
         best_node=best_node,
         first_iter=first_iter,
@@ -451,9 +198,89 @@ def _iteration(state: _State, t, occ, start, goal, cdf, opt_cost, u, cfg: Planne
     )
 
 
-# Costs after a rewire that moved a subtree (``need``): the whole-tree doubling, which under
-# vmap only the problems that need it pay, one at a time.
-_subtree_costs = rowwise(lambda cost, parent, edge, n: path_costs(parent, edge, True, n))
+def _steer(tree: Tree, i_near, d2_near, x_rand, cfg: PlannerConfig):
+    """The nearest node (clamped: an inactive run's grid answer may be empty), its position,
+    and the new point at most ``step`` from it towards ``x_rand``, with their distance."""
+    i_near = jnp.minimum(i_near, cfg.max_nodes - 1)
+    x_near = jnp.stack([tree.x[i_near], tree.y[i_near]])
+    dist = jnp.sqrt(d2_near)
+    x_new = x_near + (x_rand - x_near) * jnp.minimum(1.0, cfg.step / jnp.maximum(dist, 1e-12))
+    return i_near, x_near, x_new, dist
+
+
+def _collision(occ, x_near, x_new, dist, active, cfg: PlannerConfig):
+    """Whether the new point was tried (a run still active, a real step, a free cell: one
+    segment check) and kept (its segment from the nearest node is free too)."""
+    tried = active & (dist > 1e-6) & point_free(occ, x_new)
+    return tried, tried & segment_free(occ, x_near, x_new, cfg.max_segment)
+
+
+def _insert(tree: Tree, parent, edge, ok, x_new, parent_new, edge_new, cfg: PlannerConfig):
+    """The new node written to slot ``tree.n`` where ``ok`` (else ``slot`` is N: nothing is):
+    its slot, the slots used with it, and the tree with its buffers (``n`` and ``goal_dist``
+    as they were: ``_register`` counts it in)."""
+    slot = jnp.where(ok, tree.n, cfg.max_nodes)
+    n_used = tree.n + ok.astype(jnp.int32)
+    parent = parent.at[slot].set(parent_new, mode="drop")
+    edge = edge.at[slot].set(edge_new, mode="drop")
+    px = tree.x.at[slot].set(x_new[0], mode="drop")
+    py = tree.y.at[slot].set(x_new[1], mode="drop")
+    cost = tree.cost.at[slot].set(tree.cost[parent_new] + edge_new, mode="drop")
+    return slot, n_used, tree.replace(x=px, y=py, parent=parent, edge=edge, cost=cost)
+
+
+def _goal_connect(occ, goal, x_new, ok, cfg: PlannerConfig):
+    """The new node's distance to the goal, whether it is within ``goal_radius`` (one segment
+    check) and whether it connects there (that segment is free)."""
+    g_dist = jnp.linalg.norm(goal - x_new)
+    near_goal = ok & (g_dist <= cfg.goal_radius)
+    return g_dist, near_goal, near_goal & segment_free(occ, x_new, goal, cfg.max_segment)
+
+
+def _register(state: _State, tree_new: Tree, slot, ok, x_new, g_dist, goal_free, H, W,
+              cfg: PlannerConfig) -> _State:
+    """The state with the new node counted in: its goal distance, the tree's ``n``, its bucket
+    in the grid, and the list of goal nodes."""
+    n_old = state.tree.n
+    goal_dist = tree_new.goal_dist.at[slot].set(jnp.where(goal_free, g_dist, INF), mode="drop")
+    tree = tree_new.replace(goal_dist=goal_dist, n=n_old + ok.astype(jnp.int32))
+    grid = state.grid
+    if cfg.index == "grid":
+        grid = index.insert(grid, ok, n_old, x_new, H, W, cfg)
+    Q = state.goal_ids.shape[0]
+    goal_ids = state.goal_ids.at[jnp.where(goal_free & (state.n_goal < Q), state.n_goal, Q)].set(
+        n_old, mode="drop")
+    n_goal = state.n_goal + goal_free.astype(jnp.int32)
+    return state.replace(tree=tree, grid=grid, goal_ids=goal_ids, n_goal=n_goal)
+
+
+def _best(state: _State, slot, g_dist, goal_free, cfg: PlannerConfig):
+    """The best goal node and its path's cost after the insertion (``state`` has the node),
+    and whether the list of goal nodes could not tell."""
+    if cfg.rewires:
+        return query.best_goal(state.tree, state.goal_ids, state.n_goal, cfg)
+    # Costs never change without rewiring: only the new node can improve the best.
+    tree = state.tree
+    c_goal = jnp.where(goal_free, tree.cost[jnp.minimum(slot, cfg.max_nodes - 1)] + g_dist, INF)
+    better = c_goal < state.best_cost
+    best_cost = jnp.where(better, c_goal, state.best_cost)
+    best_node = jnp.where(better, slot, state.best_node)
+    return best_node, best_cost, jnp.array(False)
+
+
+def _milestones(state: _State, t, best_cost, opt_cost, cfg: PlannerConfig):
+    """``first_iter``, ``first_cost``, ``hit_iter`` and ``done_iter`` after iteration ``t``
+    with this best cost: each set once, at the iteration it first holds."""
+    found = jnp.isfinite(best_cost)
+    it = t + 1  # iterations done
+    first_now = found & (state.first_iter < 0)
+    first_iter = jnp.where(first_now, it, state.first_iter)
+    first_cost = jnp.where(first_now, best_cost, state.first_cost)
+    hit_iter = jnp.where(_within(best_cost, opt_cost, cfg.target_ratios) & (state.hit_iter < 0),
+                         it, state.hit_iter)
+    done_iter = jnp.where((state.done_iter < 0) & _stops(best_cost, opt_cost, cfg), it,
+                          state.done_iter)
+    return first_iter, first_cost, hit_iter, done_iter
 
 
 def _goal_cap(H: int, W: int, cfg: PlannerConfig) -> int:

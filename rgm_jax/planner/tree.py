@@ -12,6 +12,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+# The cost of no path. One array for rrt, query and star: every distinct constant array is an
+# operand of its own in the compiled loop, so two would change the program.
+INF = jnp.float32(jnp.inf)
+
 
 @struct.dataclass
 class Tree:
