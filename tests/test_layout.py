@@ -12,8 +12,7 @@ PKG = Path(__file__).resolve().parents[1] / "rgm_jax"
 # unit on a lower floor, never one on its own floor or above. The stages of the pipeline
 # (data, train, evaluate) stand on the rooms (geometry, models, planner) and the ground floor.
 FLOORS = {
-    "rgm_jax.io_utils": 0, "rgm_jax.machine": 0, "rgm_jax.distributed": 0, "rgm_jax.viz": 0,
-    "rgm_jax.timing": 0,
+    "rgm_jax.io_utils": 0, "rgm_jax.machine": 0, "rgm_jax.timing": 0, "rgm_jax.viz": 0,
     "rgm_jax.geometry": 1, "rgm_jax.models": 1,
     "rgm_jax.encodings": 2, "rgm_jax.planner": 2,
     "rgm_jax.data": 3,
@@ -145,6 +144,7 @@ def test_the_checks_catch_what_they_guard():
 
 def test_every_module_has_a_floor():
     assert all(_unit(m) in FLOORS for m in MODULES)
+    assert set(FLOORS) <= set(MODULES)  # no floor for a module that is gone
     for outside in ("elsewhere", "rgm_jax.new_module"):
         with pytest.raises(KeyError):
             _unit(outside)

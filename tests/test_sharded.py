@@ -76,7 +76,8 @@ TRAIN_SCRIPT = textwrap.dedent("""
     import jax.numpy as jnp
     jax.config.update("jax_enable_x64", True)
     import flax.linen as nn
-    from rgm_jax import distributed, train
+    from rgm_jax import train
+    from rgm_jax.train import distributed
     assert len(jax.devices()) == 4, jax.devices()
     cfg, B = train.PRESETS["tiny"], 8
     rng = np.random.default_rng(0)

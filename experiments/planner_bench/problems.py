@@ -1,6 +1,6 @@
 """The benchmark's problems: start/goal pairs on the fixed map family, with exact optima.
 
-Problem b lies on fixed map ``b % 8`` (``rgm_jax.maps.FIXED_MAPS``, most informative first),
+Problem b lies on fixed map ``b % 8`` (``rgm_jax.data.maps.FIXED_MAPS``, most informative first),
 so any prefix of the problems mixes the maps. At 64 x 64 the maps, and therefore the problems
 for a seed, are the ones the benchmark has always used.
 """

@@ -399,7 +399,7 @@ def render_markdown(d: dict) -> str:
         "## The fixed maps (the earlier headline)",
         "",
         f"Problems: {len(d['problems'])} on {st['map_size']} x {st['map_size']} maps of the "
-        f"fixed family (`rgm_jax.maps.fixed_maps`, round-robin over "
+        f"fixed family (`rgm_jax.data.maps.fixed_maps`, round-robin over "
         f"{', '.join(dict.fromkeys(p['map'] for p in d['problems']))}), start and goal at least "
         f"{st['min_start_goal_dist']:.0f} cells apart; exact optima by visibility graph. "
         f"Every peer: RRT*, {cfg['iterations']} iterations, range {cfg['step']}, goal bias "
