@@ -4,8 +4,8 @@
     python experiments/bench_planner.py --quick --out /tmp/bench_quick
     rgm-jax bench planner [--quick] --out DIR      # the same, from a checkout
 
-One run, the same maps (the fixed family of ``rgm_jax.data.fixed_maps``), start/goal pairs and iteration
-budget for every peer:
+One run, the same maps (the fixed family of ``rgm_jax.data.fixed_maps``), start/goal pairs
+and iteration budget for every peer:
 
 * the jnp planner (``plan_batch``, algorithm ``rrt_star``) at B = 1, 64, 512 problems at once,
   and HRRT* with the near-optimal corridor as its heuristic at B = 64;

@@ -168,3 +168,49 @@ def test_no_file_of_the_package_is_over_500_lines():
     long = {str(p.relative_to(PKG)): n for p in PKG.rglob("*.py")
             if (n := len(p.read_text().splitlines())) > 500}
     assert long == {}
+
+
+EXPERIMENTS = PKG.parent / "experiments"
+
+
+def _experiment_graph() -> tuple[dict[str, set[str]], list[str]]:
+    """The experiments' imports of each other (scripts put ``experiments/`` on the path, so a
+    script is imported by its path from there), and every private name one takes from another
+    (``from x import _y`` or ``x._y``)."""
+    mods = {".".join(p.relative_to(EXPERIMENTS).with_suffix("").parts).removesuffix(".__init__"): p
+            for p in EXPERIMENTS.rglob("*.py")}
+    graph, private = {m: set() for m in mods}, []
+    for m, p in mods.items():
+        pkg = m if p.name == "__init__.py" else m.rpartition(".")[0]
+        tree = ast.parse(p.read_text())
+        alias = {}  # local name -> experiments module
+        for n in ast.walk(tree):
+            if isinstance(n, ast.ImportFrom):
+                base = n.module or ""
+                if n.level:
+                    base = ".".join([*pkg.split(".")[: len(pkg.split(".")) - n.level + 1], base]
+                                    ).strip(".")
+                for a in n.names:
+                    target = f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base
+                    if target in mods:
+                        graph[m].add(target)
+                        alias[a.asname or a.name] = target
+                        if target == base and a.name.startswith("_"):
+                            private.append(f"{m} takes {base}.{a.name}")
+            elif isinstance(n, ast.Import):
+                for a in n.names:
+                    if a.name in mods:
+                        graph[m].add(a.name)
+                        alias[a.asname or a.name] = a.name
+        for n in ast.walk(tree):
+            if (isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+                    and n.value.id in alias and n.attr.startswith("_")
+                    and not n.attr.startswith("__")):
+                private.append(f"{m} takes {alias[n.value.id]}.{n.attr}")
+    return {m: d - {m} for m, d in graph.items()}, private
+
+
+def test_the_experiments_import_each_other_without_a_circle_or_a_private_name():
+    graph, private = _experiment_graph()
+    assert graph["model_bench.bench_model"] >= {"model_bench.harness"}  # the graph is read
+    assert cycles(graph) == [] and private == []

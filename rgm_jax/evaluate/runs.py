@@ -10,8 +10,8 @@ runs), beside both methods' success at the budget. An *efficient* heuristic (the
 made concrete) is safe, connected, and its HRRT* restricted mean iterations to within 5 % of
 the optimum is below RRT*'s.
 
-Results are the typed containers of ``rgm_jax.evaluate.results`` (``Scores``, ``Runs``, ``SetResult``,
-``SetSummary``).
+Results are the typed containers of ``rgm_jax.evaluate.results`` (``Scores``, ``Runs``,
+``SetResult``, ``SetSummary``).
 """
 
 from __future__ import annotations

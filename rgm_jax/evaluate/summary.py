@@ -9,8 +9,8 @@ the learned heuristic it holds two methods that learn nothing and know the map: 
 near-optimal corridor computed on the spot (``hrrt_star_corridor``, the model's training
 label) and the lattice search's path itself (``lattice_path``, no sampling at all).
 
-Results are the typed containers of ``rgm_jax.evaluate.results`` (``Scores``, ``Runs``, ``SetResult``,
-``SetSummary``).
+Results are the typed containers of ``rgm_jax.evaluate.results`` (``Scores``, ``Runs``,
+``SetResult``, ``SetSummary``).
 """
 
 from __future__ import annotations
