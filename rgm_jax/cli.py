@@ -18,24 +18,6 @@ def _point(text: str) -> tuple[float, float]:
     return x, y
 
 
-def _load_heuristic(path: str) -> np.ndarray:
-    from rgm_jax.data import mapio
-
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{path}: no such heuristic file")
-    if p.suffix.lower() == ".npy":
-        h = np.load(p, allow_pickle=False)
-    else:
-        from PIL import Image
-
-        with Image.open(p) as im:
-            h = np.asarray(im.convert("L"), np.float32) / 255.0
-    if h.ndim != 2:
-        raise mapio.MapFormatError(f"{path}: a heuristic must be 2-D [H, W], got {h.shape}")
-    return h.astype(np.float32)
-
-
 def _model_heuristic(run: str, occ: np.ndarray, start, goal, seed: int) -> np.ndarray:
     import jax
 
@@ -78,14 +60,18 @@ def cmd_plan(a: argparse.Namespace) -> int:
         raise ValueError(f"--start {a.start} equals --goal: nothing to plan")
     if a.heuristic and a.run:
         raise ValueError("pass --heuristic FILE or --run RUN, not both")
-    heur = _load_heuristic(a.heuristic) if a.heuristic else None
+    heur = mapio.load_heuristic(a.heuristic) if a.heuristic else None
+    rule = {}
     if a.run:
+        from rgm_jax.train.checkpoint import sampling_rule
+
+        rule = sampling_rule(a.run)
         heur = _model_heuristic(a.run, occ, a.start, a.goal, a.seed)
     alg = a.algorithm or ("hrrt_star" if heur is not None else "rrt_star")
     iters = -(-a.iterations // a.record_every) * a.record_every
     cfg = PlannerConfig(algorithm=alg, iterations=iters, step=a.step, record_every=a.record_every,
-                        max_nodes=a.max_nodes or iters + 1, heuristic_prob=a.heuristic_prob,
-                        goal_radius=a.goal_radius)
+                        max_nodes=a.max_nodes or iters + 1, goal_radius=a.goal_radius,
+                        **_sampling(a, rule))
     opt = None
     if a.optimal:
         opt = geometry.optimal_cost(occ, np.array(a.start), np.array(a.goal))[0]
@@ -252,12 +238,12 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     state, meta = checkpoint.load(a.checkpoint)
-    given = {k: v for k, v in (("step", a.step), ("goal_radius", a.goal_radius),
-                               ("fallback_after", a.fallback_after)) if v is not None}
+    rule = checkpoint.sampling_rule(a.checkpoint)
+    given = {k: v for k, v in (("step", a.step), ("goal_radius", a.goal_radius)) if v is not None}
+    given |= _sampling(a, rule)
     if a.full_runs:
         given["stop_at_target"] = None
     cfg = evaluate.EvalConfig(seeds=a.seeds, iterations=a.iterations, seed=a.seed,
-                              heuristic_prob=a.heuristic_prob, heuristic_mode=a.heuristic_mode,
                               ompl_problems=a.ompl_problems, **given)
     sets = eval_suite.dataset_sets(a.data, a.per_family, a.split) if a.data else {}
     if a.mpd:
@@ -277,7 +263,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
     summ, raw = eval_suite.run(state, sets, cfg, disk_radius=radius,
                                progress=not a.no_progress)
     summ = summ.replace(checkpoint=dict(path=str(a.checkpoint), step=meta["step"],
-                                        model=meta["model"]["name"]),
+                                        model=meta["model"]["name"], sampling_rule=rule or None),
                         machine=machine.describe(), wall_s=time.perf_counter() - t0)
     out = Path(a.out)
     write_json_atomic(out / "eval.json", to_json(summ))
@@ -294,6 +280,28 @@ def cmd_eval(a: argparse.Namespace) -> int:
               f"{r.heuristic.safe_and_connected:.2f}")
     print(f"wrote {out}/eval.json, eval.md and eval_speedups.png")
     return 0
+
+
+def _fallback(text: str) -> int | str:
+    if text == "never":
+        return text
+    try:
+        return int(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"expected an iteration or 'never', got {text!r}") from e
+
+
+def _sampling(a: argparse.Namespace, rule: dict) -> dict:
+    """The sampling fields of ``a`` that were given (``--fallback-after never``: None), else
+    those of the checkpoint's ``rule``; the rest stay the config's."""
+    out = {}
+    for k in ("heuristic_prob", "heuristic_mode", "fallback_after"):
+        v = getattr(a, k, None)
+        if v is not None:
+            out[k] = None if v == "never" else v
+        elif k in rule:
+            out[k] = rule[k]
+    return out
 
 
 class _Parser(argparse.ArgumentParser):
@@ -331,7 +339,11 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--iterations", type=int, default=P.iterations)
     pl.add_argument("--step", type=float, default=P.step)
     pl.add_argument("--goal-radius", type=float, default=P.goal_radius)
-    pl.add_argument("--heuristic-prob", type=float, default=P.heuristic_prob)
+    pl.add_argument("--heuristic-prob", type=float,
+                    help=f"default: the --run checkpoint's sampling rule, else {P.heuristic_prob}")
+    pl.add_argument("--fallback-after", type=_fallback, metavar="N|never",
+                    help="stop sampling the heuristic after N iterations without a path "
+                         "(default: the --run checkpoint's sampling rule, else never)")
     pl.add_argument("--max-nodes", type=int, help="default: iterations + 1 (never full)")
     pl.add_argument("--record-every", type=int, default=P.record_every)
     pl.add_argument("--seed", type=int, default=0)
@@ -412,15 +424,18 @@ def build_parser() -> argparse.ArgumentParser:
                          "maps; scale it with the map, 9.42 at 201)")
     ev.add_argument("--goal-radius", type=float,
                     help="nodes this close try to join the goal (default: EvalConfig's)")
-    ev.add_argument("--heuristic-prob", type=float, default=E.heuristic_prob,
-                    help="HRRT*'s probability of a heuristic sample (chosen on validation)")
-    ev.add_argument("--heuristic-mode", default=E.heuristic_mode,
-                    choices=("proportional", "free", "threshold"),
-                    help="HRRT*'s sampling distribution (PlannerConfig.heuristic_mode)")
-    ev.add_argument("--fallback-after", type=int,
-                    help="HRRT* without a path by this iteration stops sampling the heuristic "
-                         "for the rest of the run (PlannerConfig.fallback_after; default: "
-                         "EvalConfig's, never)")
+    # the sampling flags: given, else the checkpoint's rule (its sampling.json), else
+    # EvalConfig's
+    ev.add_argument("--heuristic-prob", type=float,
+                    help="HRRT*'s probability of a heuristic sample (default: the checkpoint's "
+                         f"sampling rule, else {E.heuristic_prob})")
+    ev.add_argument("--heuristic-mode", choices=("proportional", "free", "threshold"),
+                    help="HRRT*'s sampling distribution (PlannerConfig.heuristic_mode; default: "
+                         f"the checkpoint's rule, else {E.heuristic_mode})")
+    ev.add_argument("--fallback-after", type=_fallback, metavar="N|never",
+                    help="HRRT* without a path by iteration N stops sampling the heuristic "
+                         "for the rest of the run (PlannerConfig.fallback_after; default: the "
+                         f"checkpoint's rule, else {E.fallback_after}: never)")
     ev.add_argument("--seed", type=int, default=E.seed)
     ev.add_argument("--ompl-problems", type=int, default=E.ompl_problems,
                     help="problems per set also run with OMPL's RRTstar (0: none)")

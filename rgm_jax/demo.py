@@ -112,11 +112,13 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     times["data_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    rule = {}  # the sampling rule a checkpoint ships with (a run trained here has none)
     if train:
         state, meta = _train(data_dir, out / "run", cfg, progress)
         source = f"trained here for {meta['step']} steps ({out / 'run'})"
     else:
         state, meta = ckpt.load(path)
+        rule = ckpt.sampling_rule(path)
         source = f"{path} (step {meta['step']})"
     times["model_s"] = time.perf_counter() - t0
     radius = ckpt.disk_radius(meta)
@@ -125,7 +127,7 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
             if s.group == "unseen"}
     fams = list(sets)
     ecfg = evaluate.EvalConfig(seeds=cfg.seeds, iterations=cfg.iterations, seed=cfg.seed,
-                               ompl_problems=0)
+                               ompl_problems=0, **rule)
     if cfg.full_runs:
         ecfg = dataclasses.replace(ecfg, stop_at_target=None)
 
@@ -140,13 +142,14 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
     occ, start, goal, oracle = cat("occ"), cat("start"), cat("goal"), cat("oracle")
     fam_of = np.concatenate([[f] * len(sets[f]) for f in fams])
     figures = _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz,
-                       ecfg.stop_at_target)
+                       ecfg.stop_at_target, rule)
     times["figures_s"] = time.perf_counter() - t0
     summary = to_json(dict(
         date=datetime.datetime.now().isoformat(timespec="seconds"),
         machine=machine.describe(),
         model=source, step=meta["step"], families=fams, problems=len(res),
-        config=dataclasses.asdict(cfg) | dict(heuristic_prob=ecfg.heuristic_prob),
+        config=dataclasses.asdict(cfg) | dict(heuristic_prob=ecfg.heuristic_prob,
+                                              fallback_after=ecfg.fallback_after),
         all=summ.groups["unseen"], per_family=summ.families, times=times, figures=figures))
     write_json_atomic(out / "summary.json", summary)
     write_text_atomic(out / "report.md", report(summary))  # the old report or the new one
@@ -154,14 +157,14 @@ def run_demo(out, *, train: bool = False, checkpoint=None, cfg: DemoConfig = Dem
 
 
 def _figures(out, occ, start, goal, res, oracle, fam_of, fams, cfg, viz,
-             stop_at: float | None) -> list[str]:
+             stop_at: float | None, rule: dict) -> list[str]:
     from rgm_jax.planner import plan_batch
 
     idx = np.concatenate([np.flatnonzero(fam_of == f)[:cfg.featured] for f in fams])
     trees = {}
     for m in ("rrt_star", "hrrt_star"):
         pc = evaluate.planner_config(m, evaluate.EvalConfig(iterations=cfg.tree_iterations,
-                                                            stop_at_target=None))
+                                                            stop_at_target=None, **rule))
         pc = pc.replace(keep_tree=True, max_path=None, record_every=cfg.tree_iterations)
         h = res.heuristic[idx] if pc.uses_heuristic else None
         trees[m] = jax.device_get(plan_batch(occ[idx], start[idx], goal[idx], h,
@@ -194,7 +197,9 @@ def report(s: dict) -> str:
         f"{s['date']}, {machine.one_line(s['machine'])}. Model: {s['model']}.", "",
         f"{s['problems']} test problems of the families the model never trained on "
         f"({', '.join(s['families'])}), {c['seeds']} seeds each, {c['iterations']} iterations; "
-        f"HRRT* samples the heuristic with probability {c['heuristic_prob']}. Runs that miss the "
+        f"HRRT* samples the heuristic with probability {c['heuristic_prob']}"
+        + (f" until iteration {c['fallback_after']} without a path"
+           if c.get("fallback_after") is not None else "") + ". Runs that miss the "
         "budget count as reaching it there (censored): speedup = median over problems of "
         "(RRT*'s restricted mean iterations / the method's), 95 % bootstrap interval over "
         "maps and runs; success = share of runs within the budget.", "",

@@ -118,7 +118,8 @@ def test_a_scenario_that_does_not_fit_its_map_is_named(tmp_path, occ):
 def test_cli_defaults_are_the_configs_defaults():
     """A flag that fills a config field defaults to that field's default: the CLI keeps no
     default of its own (``plan --max-nodes``, iterations + 1, is the one documented
-    exception, and the evaluation's ``--step``/``--goal-radius`` fall through as None)."""
+    exception; flags that fall through as None leave the config's default in place, or a
+    checkpoint's sampling rule)."""
     from rgm_jax.evaluate import EvalConfig
     from rgm_jax.planner import PlannerConfig
 
@@ -127,12 +128,14 @@ def test_cli_defaults_are_the_configs_defaults():
                               "--out", "o"])
     ev = parser.parse_args(["eval", "--checkpoint", "c", "--out", "o"])
     P, E = PlannerConfig(), EvalConfig()
-    for field in ("iterations", "step", "goal_radius", "heuristic_prob", "record_every"):
+    for field in ("iterations", "step", "goal_radius", "record_every"):
         assert getattr(plan, field) == getattr(P, field), field
-    for field in ("seeds", "iterations", "heuristic_prob", "heuristic_mode", "seed",
-                  "ompl_problems"):
+    for field in ("seeds", "iterations", "seed", "ompl_problems"):
         assert getattr(ev, field) == getattr(E, field), field
+    # left out, these take the config's (or a checkpoint's sampling rule: test_evaluate.py)
     assert plan.max_nodes is None and ev.step is None and ev.goal_radius is None
+    assert plan.heuristic_prob is plan.fallback_after is None
+    assert ev.heuristic_prob is ev.heuristic_mode is ev.fallback_after is None
 
 
 def test_plan_command_writes_a_valid_result(tmp_path, capsys):

@@ -243,6 +243,47 @@ def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
     assert "fallback" not in first[0] and "by iteration 500" in first[1]
 
 
+def test_a_checkpoints_sampling_rule_fills_the_flags_left_out(monkeypatch, tmp_path):
+    """``sampling.json`` beside a checkpoint: ``rgm-jax eval`` takes its fields where no flag
+    is given (a flag wins, ``--fallback-after never`` is no fallback); a bad rule is named."""
+    from types import SimpleNamespace
+
+    from rgm_jax import cli
+    from rgm_jax.evaluate import suite as eval_suite
+    from rgm_jax.train import checkpoint
+
+    class Built(Exception):
+        pass
+
+    def run(state, sets, cfg, **kw):
+        raise Built(cfg)
+
+    monkeypatch.setattr(checkpoint, "load", lambda path: (
+        SimpleNamespace(config=SimpleNamespace(size=64)), {}))
+    monkeypatch.setattr(eval_suite, "folder_sets", lambda *a, **kw: {"set": None})
+    monkeypatch.setattr(eval_suite, "run", run)
+
+    def built(*extra):
+        with pytest.raises(Built) as e:
+            cli.cmd_eval(cli.build_parser().parse_args(
+                ["eval", "--checkpoint", str(tmp_path), "--maps", "m", "--out", "o", *extra]))
+        return e.value.args[0]
+
+    assert checkpoint.sampling_rule(tmp_path) == {} and built() == evaluate.EvalConfig()
+    (tmp_path / "sampling.json").write_text(json.dumps(
+        dict(heuristic_prob=0.6, fallback_after=500, source="chosen on validation")))
+    assert checkpoint.sampling_rule(tmp_path) == dict(heuristic_prob=0.6, fallback_after=500)
+    assert built() == evaluate.EvalConfig(heuristic_prob=0.6, fallback_after=500)
+    assert built("--heuristic-prob", "0.3", "--fallback-after", "never") == evaluate.EvalConfig(
+        heuristic_prob=0.3)
+    for bad, why in ((dict(heuristic_prob="high"), "heuristic_prob='high' is not"),
+                     (dict(fallback_after=True), "fallback_after=True is not"),
+                     (dict(prob=0.6), "unknown field 'prob'"), ([0.6], "expected an object")):
+        (tmp_path / "sampling.json").write_text(json.dumps(bad))
+        with pytest.raises(ValueError, match=f"sampling.json: .*{why}"):
+            checkpoint.sampling_rule(tmp_path)
+
+
 def test_an_empty_set_has_no_speedup():
     sp = stats.speedup(np.zeros((4, 0)), np.zeros((4, 0)), 100, np.random.default_rng(0))
     assert sp.median is None and sp.problems == 0 and sp.success_new is None

@@ -347,3 +347,21 @@ def load_mpd_goals(path, split: str = "test") -> np.ndarray:
         raise MapFormatError(f"{path}: MPD {split} goal {i} (row {r[i]}, column {c[i]}) lies "
                              "on an obstacle")
     return np.stack([c + 0.5, r + 0.5], axis=1).astype(np.float64)
+
+
+def load_heuristic(path: str | os.PathLike) -> np.ndarray:
+    """A heuristic from a file (``rgm-jax plan --heuristic``): a 2-D ``.npy`` array, or any
+    image as its grey level in [0, 1]; float32 ``[H, W]`` at any resolution."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{path}: no such heuristic file")
+    if p.suffix.lower() == ".npy":
+        h = np.load(p, allow_pickle=False)
+    else:
+        from PIL import Image
+
+        with Image.open(p) as im:
+            h = np.asarray(im.convert("L"), np.float32) / 255.0
+    if h.ndim != 2:
+        raise MapFormatError(f"{path}: a heuristic must be 2-D [H, W], got {h.shape}")
+    return h.astype(np.float32)

@@ -177,6 +177,36 @@ def disk_radius(meta: dict) -> float:
     return float((meta.get("run") or {}).get("disk_radius", 2.0))
 
 
+SAMPLING = "sampling.json"
+# The fields of EvalConfig (and PlannerConfig) a model's sampling rule may set: how HRRT*
+# samples this model's heuristic, chosen for it on validation.
+SAMPLING_FIELDS = {"heuristic_prob": (int, float), "fallback_after": (int, type(None)),
+                   "heuristic_mode": (str,)}
+
+
+def sampling_rule(path: str | os.PathLike) -> dict:
+    """The sampling rule shipped beside a checkpoint (``<path>/sampling.json``: some of
+    ``SAMPLING_FIELDS``, plus a ``"source"`` saying where it was chosen), as config fields;
+    {} where there is none. Raises ValueError naming the file for an unknown field or a value
+    of the wrong type."""
+    f = Path(path) / SAMPLING
+    if not f.is_file():
+        return {}
+    try:
+        rule = json.loads(f.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{f}: not JSON ({e})") from e
+    if not isinstance(rule, dict):
+        raise ValueError(f"{f}: expected an object of {sorted(SAMPLING_FIELDS)}")
+    rule.pop("source", None)
+    for k, v in rule.items():
+        if k not in SAMPLING_FIELDS:
+            raise ValueError(f"{f}: unknown field {k!r}; a rule sets {sorted(SAMPLING_FIELDS)}")
+        if isinstance(v, bool) or not isinstance(v, SAMPLING_FIELDS[k]):
+            raise ValueError(f"{f}: {k}={v!r} is not a {SAMPLING_FIELDS[k][0].__name__}")
+    return rule
+
+
 def load(path: str | os.PathLike, step: int | None = None) -> tuple[TrainState, dict]:
     """A trained state from a run directory (``RUN`` or ``RUN/checkpoints``) or a checkpoint
     directory such as ``checkpoints/small``: ``(state, meta)``; ``state.config`` and
