@@ -201,15 +201,14 @@ def test_eval_config_is_checked():
     assert evaluate.EvalConfig(iterations=1000, fallback_after=5000).fallback_after == 5000
 
 
-def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
-    """``rgm-jax eval --fallback-after N``: EvalConfig's (None) unless given, every planner
-    config of the evaluation, and eval.md's first line says so where it is set."""
+@pytest.fixture
+def eval_config_built(monkeypatch):
+    """``built(checkpoint, *flags)``: the ``EvalConfig`` that ``rgm-jax eval --checkpoint
+    CHECKPOINT --maps m FLAGS`` hands the evaluation (no model loaded, nothing planned)."""
     from types import SimpleNamespace
 
     from rgm_jax import cli
-    from rgm_jax.evaluate import report as eval_report
     from rgm_jax.evaluate import suite as eval_suite
-    from rgm_jax.evaluate.results import EvalSummary
     from rgm_jax.train import checkpoint
 
     class Built(Exception):
@@ -223,12 +222,23 @@ def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
     monkeypatch.setattr(checkpoint, "disk_radius", lambda meta: 2.0)
     monkeypatch.setattr(eval_suite, "folder_sets", lambda *a, **kw: {"set": None})
     monkeypatch.setattr(eval_suite, "run", run)
-    built = []
-    for extra in ([], ["--fallback-after", "500"]):
+
+    def built(ckpt, *extra):
         with pytest.raises(Built) as e:
             cli.cmd_eval(cli.build_parser().parse_args(
-                ["eval", "--checkpoint", "c", "--maps", "m", "--out", "o", *extra]))
-        built.append(e.value.args[0])
+                ["eval", "--checkpoint", str(ckpt), "--maps", "m", "--out", "o", *extra]))
+        return e.value.args[0]
+
+    return built
+
+
+def test_fallback_after_reaches_the_planner_and_the_report(eval_config_built):
+    """``rgm-jax eval --fallback-after N``: EvalConfig's (None) unless given, every planner
+    config of the evaluation, and eval.md's first line says so where it is set."""
+    from rgm_jax.evaluate import report as eval_report
+    from rgm_jax.evaluate.results import EvalSummary
+
+    built = [eval_config_built("c"), eval_config_built("c", "--fallback-after", "500")]
     assert built[0] == evaluate.EvalConfig()  # the flags' defaults are the config's
     assert built[1] == dataclasses.replace(built[0], fallback_after=500)
     for alg in ("hrrt_star", "hrrt_star_informed"):
@@ -243,31 +253,13 @@ def test_fallback_after_reaches_the_planner_and_the_report(monkeypatch):
     assert "fallback" not in first[0] and "by iteration 500" in first[1]
 
 
-def test_a_checkpoints_sampling_rule_fills_the_flags_left_out(monkeypatch, tmp_path):
+def test_a_checkpoints_sampling_rule_fills_the_flags_left_out(eval_config_built, tmp_path):
     """``sampling.json`` beside a checkpoint: ``rgm-jax eval`` takes its fields where no flag
     is given (a flag wins, ``--fallback-after never`` is no fallback); a bad rule is named."""
-    from types import SimpleNamespace
-
-    from rgm_jax import cli
-    from rgm_jax.evaluate import suite as eval_suite
     from rgm_jax.train import checkpoint
 
-    class Built(Exception):
-        pass
-
-    def run(state, sets, cfg, **kw):
-        raise Built(cfg)
-
-    monkeypatch.setattr(checkpoint, "load", lambda path: (
-        SimpleNamespace(config=SimpleNamespace(size=64)), {}))
-    monkeypatch.setattr(eval_suite, "folder_sets", lambda *a, **kw: {"set": None})
-    monkeypatch.setattr(eval_suite, "run", run)
-
     def built(*extra):
-        with pytest.raises(Built) as e:
-            cli.cmd_eval(cli.build_parser().parse_args(
-                ["eval", "--checkpoint", str(tmp_path), "--maps", "m", "--out", "o", *extra]))
-        return e.value.args[0]
+        return eval_config_built(tmp_path, *extra)
 
     assert checkpoint.sampling_rule(tmp_path) == {} and built() == evaluate.EvalConfig()
     (tmp_path / "sampling.json").write_text(json.dumps(
