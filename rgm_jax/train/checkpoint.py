@@ -233,7 +233,7 @@ def export(run_dir: str | os.PathLike, dest: str | os.PathLike, step: int | None
     """Ship a run's model: its checkpoint at ``step`` (default: the latest) without the Adam
     states into ``dest/<step>/``, and the run's ``config.json`` and ``metrics.jsonl`` beside
     it. ``transform(state) -> (state, meta_extra)``, when given, changes the state on its way
-    (e.g. ``train_loop.recomputed_stats``) and says how in the meta. ``dest`` must not exist
+    (e.g. ``train.loop.recomputed_stats``) and says how in the meta. ``dest`` must not exist
     yet (nothing is overwritten). Returns ``dest``."""
     import shutil
 
