@@ -17,8 +17,9 @@ the same rules as ``rgm_jax.planner.rrt`` so the two can be compared at equal it
   connects to it; the best path is ``min(cost[i] + |x_i - goal|)`` over connected nodes, so a
   path always ends exactly at the goal.
 
-Textbook RRT* also offers the nearest node a rewire when it lies in the ball; so does this
-reference (the jnp planner does not: see ``star.rewire``).
+Textbook RRT* also offers the nearest node a rewire when it lies in the ball; so do this
+reference and the jnp planner (``star.rewire`` tries every node of the near set, the nearest
+among them unless ``k_near`` truncated the set).
 """
 
 from __future__ import annotations
