@@ -1,5 +1,5 @@
 """Assemble experiments/RESULTS.md and a page for every experiment from what the experiment
-scripts wrote to results/, and the README's results tables from results/eval.json.
+scripts wrote to results/, and the README's results tables from results/eval_v3/eval.json.
 
 RESULTS.md opens with the headline sections (``HEADLINES``) in full, then an index of every
 section, one line each, grouped by ``PARTS``; each line links its page,
@@ -32,31 +32,36 @@ class Section(NamedTuple):
 # (part of the index, its sections), in the index's order
 PARTS: list[tuple[str, list[Section]]] = [
     ("The evaluation on the test split", [
-        Section("eval", "Does the learned heuristic make RRT* faster? Seen, unseen and MPD "
-                "families",
-                "v2 on the test split and MPD: the heuristic's quality, the iteration speedups, "
-                "every method's wall time",
+        Section("eval_v3", "Does the learned heuristic make RRT* faster? The shipped model (v3) "
+                "on seen, unseen and MPD families",
+                "v3, the model that ships, at its own sampling rule on the test split and MPD: "
+                "the heuristic's quality, the iteration speedups, every method's wall time",
+                "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test "
+                "--mpd ../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.6 "
+                "--fallback-after 500 --out experiments/results/eval_v3",
+                "eval_v3/eval.md",
+                what="Heuristic quality of `checkpoints/small` (v3, the model study's winner) and "
+                     "the median speedups of HRRT* over RRT* at its rule (iterations to the first "
+                     "solution and to within 5 % of the exact optimum), beside the oracle (HRRT* "
+                     "with the ground truth) and Informed RRT*; then every method's wall time a "
+                     "problem with its heuristic's time counted, beside two methods that learn "
+                     "nothing but know the map: HRRT* on the corridor computed on the spot and the "
+                     "lattice path. The README's two headline tables are this run's. (The flags "
+                     "are the model's `sampling.json`, which `rgm-jax eval` now reads by itself.)"),
+        Section("eval", "The same evaluation of v2 (`checkpoints/small_v2`, shipped before v3) "
+                "at its rule",
+                "v2 on the same problems and seeds at 0.45, which the older sections cite",
                 "rgm-jax eval --run checkpoints/small_v2 --data data/small_v2_corridor --split "
                 "test --mpd ../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.45 "
                 "--out experiments/results",
                 "eval.md",
-                what="Heuristic quality of the `small` checkpoint and the median speedups of "
+                what="The headline until v3 shipped. Heuristic quality of the `small` v2 "
+                     "checkpoint and the median speedups of "
                      "HRRT* over RRT* (iterations to the first solution and to within 5 % of the "
                      "exact optimum), beside the oracle (HRRT* with the ground truth) and "
                      "Informed RRT*; then every method's wall time a problem with its heuristic's "
                      "time counted, beside two methods that learn nothing but know the map: HRRT* "
                      "on the corridor computed on the spot and the lattice path."),
-        Section("eval_v3", "v3 (`checkpoints/small` since 2026-12-24) at its rule: the same "
-                "evaluation",
-                "the same evaluation with v3, the model that ships, at its own sampling rule",
-                "rgm-jax eval --run checkpoints/small --data data/small_v2_corridor --split test "
-                "--mpd ../shared/data/mpd --per-family 32 --seeds 2 --heuristic-prob 0.6 "
-                "--fallback-after 500 --out experiments/results/eval_v3",
-                "eval_v3/eval.md",
-                what="The v2 evaluation (`eval.md`) again, with the model study's winner at the "
-                     "rule it ships with. It ran on another machine than v2's (times compare "
-                     "within a column, not with v2's); the iteration speedups compare across "
-                     "both, at their own rules."),
         Section("goals_small", "The `small` v2 goals on the test split",
                 "the issue's goals for v2, read from the evaluation's eval.json",
                 "python experiments/goals_small.py",
@@ -581,9 +586,9 @@ PARTS: list[tuple[str, list[Section]]] = [
     ]),
 ]
 SECTIONS = [s for _, part in PARTS for s in part]
-# shown in full at the top of RESULTS.md: the evaluation of the model shipped until the model
-# study, the study's one read of the test split, and the same evaluation of the model it chose
-HEADLINES = ("eval", "model_study_test", "eval_v3")
+# shown in full at the top of RESULTS.md: the evaluation of the model that ships, the model
+# study's one read of the test split that chose it, and the same evaluation of the model before
+HEADLINES = ("eval_v3", "model_study_test", "eval")
 
 
 def page_path(s: Section) -> Path:
@@ -656,12 +661,13 @@ def main() -> None:
     for stale in set(PAGES.glob("*.md")) - {page_path(s) for s in SECTIONS}:
         stale.unlink()
     (HERE / "RESULTS.md").write_text(results_md())
-    if (RES / "eval.json").exists():
-        write_readme_table(json.loads((RES / "eval.json").read_text()))
+    if HEADLINE_EVAL.exists():
+        write_readme_table(json.loads(HEADLINE_EVAL.read_text()))
 
 
 README = HERE.parent / "README.md"
-MARK = ("<!-- results table: experiments/make_results.py writes it from eval.json -->",
+HEADLINE_EVAL = RES / "eval_v3" / "eval.json"  # the shipped model's evaluation
+MARK = ("<!-- results table: experiments/make_results.py writes it from eval_v3/eval.json -->",
         "<!-- end of results table -->")
 LABELS = {"seen": "seen families", "unseen": "unseen families", "mpd": "MPD (never trained on)"}
 
@@ -692,7 +698,8 @@ def readme_table(ev: dict) -> str:
     return "\n".join(rows)
 
 
-WALL_MARK = ("<!-- wall-time table: experiments/make_results.py writes it from eval.json -->",
+WALL_MARK = ("<!-- wall-time table: experiments/make_results.py writes it from "
+             "eval_v3/eval.json -->",
              "<!-- end of wall-time table -->")
 
 

@@ -129,10 +129,11 @@ def test_model_bench_in_results_md():
 
 
 def test_readme_results_table_is_eval_json():
-    if not (RES / "eval.json").exists():
-        pytest.skip("experiments/results/eval.json: the evaluation has not been run")
     mr = _make_results()
-    ev = json.loads((RES / "eval.json").read_text())
+    if not mr.HEADLINE_EVAL.exists():
+        pytest.skip(f"{mr.HEADLINE_EVAL}: the evaluation has not been run")
+    ev = json.loads(mr.HEADLINE_EVAL.read_text())
+    assert ev["checkpoint"]["path"] == "checkpoints/small"  # the shipped model's evaluation
     readme = (ROOT / "README.md").read_text()
     assert f"{mr.MARK[0]}\n{mr.readme_table(ev)}\n{mr.MARK[1]}" in readme
     # the wall-time headline: every method's time as eval.json holds it, with its n
