@@ -1,5 +1,4 @@
-"""The evaluation's settings (``EvalConfig``) and the planner each method runs with.
-"""
+"""The evaluation's settings (``EvalConfig``) and the planner each method runs with."""
 
 from __future__ import annotations
 
@@ -15,8 +14,10 @@ class EvalConfig:
     iterations: int = 6000  # chosen on validation: experiments/budget.py, docs/config.md
     step: float = 3.0
     goal_radius: float = PlannerConfig.goal_radius  # nodes this close try to join the goal
-    # HRRT* samples the heuristic with this probability: chosen on validation for the shipped
-    # model (docs/evaluation.md); the planner's own default is the paper's P_h = 0.4.
+    # HRRT* samples the heuristic with this probability: chosen on validation for v2
+    # (docs/evaluation.md), which the committed experiments rely on; a checkpoint's own rule
+    # (its sampling.json) replaces it in the CLI. The planner's own default is the paper's
+    # P_h = 0.4.
     heuristic_prob: float = 0.45
     heuristic_mode: str = "proportional"  # how (PlannerConfig.heuristic_mode)
     # HRRT* stops sampling a heuristic that has not led to a path by this iteration
