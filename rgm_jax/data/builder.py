@@ -153,11 +153,12 @@ def build(cfg: DatasetConfig, out: str | os.PathLike, progress: bool = True) -> 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     done = {}
-    same = dataset.same_config(out, cfg)
-    if same is False:
-        raise ValueError(f"{out / dataset.MANIFEST}: built with another config; use a new --out")
-    if same:
-        done = {s.file: s for s in dataset.open(out).shards}
+    if (out / dataset.MANIFEST).exists():
+        old = dataset.open(out)
+        if old.config != cfg:
+            raise ValueError(f"{out / dataset.MANIFEST}: built with another config (preset "
+                             f"{old.name!r}); use a new --out")
+        done = {s.file: s for s in old.shards}
     plan = shard_plan(cfg)
     planned = [dataset.Shard(f"{name}.npz", p.split, p.family, (idx.start, idx.stop), "", {})
                for name, p, idx in plan]

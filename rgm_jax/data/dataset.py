@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rgm_jax.data.config import FORMAT_VERSION, DatasetConfig, upgraded
+from rgm_jax.data.config import FORMAT_VERSION, DatasetConfig
 from rgm_jax.data.ground_truth import GroundTruthConfig
 from rgm_jax.io_utils import sha256, write_json_atomic
 
@@ -185,14 +185,6 @@ def open(root: str | os.PathLike) -> Dataset:  # noqa: A001 - the door's name, a
 def load(root: str | os.PathLike, split: str = "train", families=None) -> dict:
     """``open(root).load(split, families)``: every kept problem of a split, as arrays."""
     return open(root).load(split, families)
-
-
-def same_config(root: str | os.PathLike, cfg: DatasetConfig) -> bool | None:
-    """Whether the manifest in ``root`` was written for ``cfg`` (None: there is none yet)."""
-    path = Path(root) / MANIFEST
-    if not path.exists():
-        return None
-    return upgraded(json.loads(path.read_text()).get("config")) == cfg.to_json()
 
 
 def write_manifest(root: str | os.PathLike, cfg: DatasetConfig, shards: list[Shard],
